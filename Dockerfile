@@ -1,0 +1,30 @@
+# ocu-sim OCU server.
+#   docker build -t ocu-sim .
+#   docker run --rm -p 8000:8000 ocu-sim        # then open http://127.0.0.1:8000/
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    OCU_SIM_ARENAS=/app/arenas \
+    OCU_WEB_DIR=/app/web
+
+RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin ocu
+WORKDIR /app
+
+# Install the package (dependencies from pyproject.toml) with the shipped arenas and web UI.
+COPY pyproject.toml README.md LICENSE ./
+COPY ocu_server ./ocu_server
+COPY arenas ./arenas
+COPY web ./web
+RUN pip install . && chown -R ocu:ocu /app
+
+USER ocu
+EXPOSE 8000
+
+HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
+    CMD ["python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=4).status == 200 else 1)"]
+
+# Inside the container the server must listen on all interfaces to be reachable via -p.
+CMD ["ocu-sim", "serve", "--host", "0.0.0.0", "--port", "8000"]

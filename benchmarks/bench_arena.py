@@ -1,0 +1,38 @@
+"""Arena layer costs: map loading, arena loading (with placement/reachability checks), full check.
+
+Plain script: prints the median wall time per call (ms).
+Run from the repository root: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_arena.py``.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from ocu_server.arena import check_arena, load_arena, load_map_yaml
+
+REAL_MAP = Path("/work/shared/reference_maps/uob_cs_2017/map.yaml")
+
+
+def median_ms(fn: Callable[[], object], repeat: int = 7) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1000.0 * statistics.median(times)
+
+
+def main() -> None:
+    for name in ("training", "sim_maze", "usar_office"):
+        print(f"load_arena({name!r}):  {median_ms(lambda n=name: load_arena(n)):8.1f} ms")
+        print(f"check_arena({name!r}): {median_ms(lambda n=name: check_arena(n)):8.1f} ms")
+    if REAL_MAP.is_file():
+        print(f"load_map_yaml(uob_cs_2017, 2208x1632): "
+              f"{median_ms(lambda: load_map_yaml(REAL_MAP), 3):8.1f} ms")
+
+
+if __name__ == "__main__":
+    main()

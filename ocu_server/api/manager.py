@@ -1,0 +1,71 @@
+"""The session registry: create, look up, list and close sessions (one Trial each)."""
+
+from __future__ import annotations
+
+import asyncio
+import uuid
+
+from ocu_server.api.session import Session, phase_for
+from ocu_server.api.settings import ServerSettings
+
+
+class SessionLimitError(RuntimeError):
+    """The server already runs ``max_sessions`` sessions."""
+
+
+class SessionManager:
+    """All sessions of one server process, each isolated (own Trial, own clients, own RNG)."""
+
+    def __init__(self, settings: ServerSettings) -> None:
+        self.settings = settings
+        self.sessions: dict[str, Session] = {}
+        self._created = 0
+        self._lock = asyncio.Lock()
+
+    def get(self, session_id: str) -> Session | None:
+        return self.sessions.get(session_id)
+
+    async def create(self, arena: str, mode: str, switcher: str, seed: int,
+                     session_id: str | None = None) -> Session:
+        """Load the arena, build the Trial (in a worker thread) and start the session.
+
+        Raises ``ArenaError`` for an unknown/invalid arena, ``ValueError`` for a bad config or a
+        duplicate id, :class:`SessionLimitError` when full.
+        """
+        from ocu_server.arena import load_arena
+        from ocu_server.trial import Trial, TrialConfig
+
+        async with self._lock:
+            if len(self.sessions) >= self.settings.max_sessions:
+                raise SessionLimitError(f"at most {self.settings.max_sessions} sessions")
+            sid = session_id or uuid.uuid4().hex[:12]
+            if sid in self.sessions:
+                raise ValueError(f"session {sid!r} exists")
+            config = TrialConfig(mode=mode, switcher=switcher,
+                                 sim_rate_hz=self.settings.sim_rate_hz)
+
+            def build() -> tuple[object, Trial]:
+                a = load_arena(arena)
+                return a, Trial(a, config, seed=seed)
+
+            arena_obj, trial = await asyncio.to_thread(build)
+            period = (1.0 / self.settings.sim_rate_hz) / self.settings.time_scale
+            session = Session(sid, arena_obj, trial, self.settings, arena_name=arena, mode=mode,
+                              switcher=switcher, seed=seed,
+                              phase_s=phase_for(self._created, period))
+            self._created += 1
+            self.sessions[sid] = session
+            session.start()
+            return session
+
+    async def delete(self, session_id: str) -> bool:
+        """Stop and forget a session; False if unknown."""
+        session = self.sessions.pop(session_id, None)
+        if session is None:
+            return False
+        await session.stop()
+        return True
+
+    async def close_all(self) -> None:
+        for sid in list(self.sessions):
+            await self.delete(sid)

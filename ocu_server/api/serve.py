@@ -1,0 +1,104 @@
+"""``ocu-sim serve``: run the OCU server on uvicorn and print its URL.
+
+``python -m ocu_server.api.serve [--host ...] [--port ...]`` does the same without the CLI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+import threading
+import webbrowser
+from pathlib import Path
+from typing import Any, get_args
+
+import uvicorn
+
+from ocu_server.api.app import create_app
+from ocu_server.api.settings import ModeName, ServerSettings, SwitcherName
+
+
+def server_url(host: str, port: int) -> str:
+    """The URL a local browser should open for a bind address."""
+    shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+    if ":" in shown and not shown.startswith("["):
+        shown = f"[{shown}]"
+    return f"http://{shown}:{port}/"
+
+
+def build_server(settings: ServerSettings, sock: socket.socket | None = None) -> uvicorn.Server:
+    """A configured (not yet running) uvicorn server for ``settings``."""
+    config = uvicorn.Config(
+        create_app(settings), host=settings.host, port=settings.port,
+        log_level=settings.log_level, ws_max_size=settings.ws_max_size,
+        ws_ping_interval=20.0, ws_ping_timeout=20.0, lifespan="on", access_log=False,
+    )
+    return uvicorn.Server(config)
+
+
+def run_server(host: str = "127.0.0.1", port: int = 8000, arena: str = "sim_maze",
+               mode: str = "mi", switcher: str = "fuzzy", open_browser: bool = False,
+               seed: int = 0, sim_rate_hz: float = 20.0, web_dir: str | Path | None = None,
+               log_level: str = "info", **extra: Any) -> None:
+    """Serve until interrupted. Prints the URL and the default session id first.
+
+    ``extra`` takes any other :class:`ServerSettings` field (e.g. ``time_scale``).
+    """
+    fields: dict[str, Any] = dict(host=host, port=port, arena=arena, mode=mode,
+                                  switcher=switcher, open_browser=open_browser, seed=seed,
+                                  sim_rate_hz=sim_rate_hz, log_level=log_level, **extra)
+    if web_dir is not None:
+        fields["web_dir"] = Path(web_dir)
+    settings = ServerSettings(**fields)
+    server = build_server(settings)
+    url = server_url(settings.host, settings.port)
+    print(f"ocu-sim: serving arena {settings.arena!r} (mode {settings.mode}) at {url}  "
+          f"[default session {settings.default_session!r}, API docs {url}docs]", flush=True)
+    if not settings.loopback:
+        print("ocu-sim: WARNING: listening on a non-loopback address; anyone who can reach "
+              "it can drive the robot", file=sys.stderr, flush=True)
+    if settings.open_browser:
+        threading.Timer(1.0, webbrowser.open, args=(url,)).start()
+    server.run()
+
+
+def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the ``serve`` options to an argparse (sub)parser."""
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="bind address (default 127.0.0.1; 0.0.0.0 in a container)")
+    parser.add_argument("--port", type=int, default=8000, help="TCP port (default 8000)")
+    parser.add_argument("--arena", default="sim_maze", help="arena of the default session")
+    parser.add_argument("--mode", default="mi", choices=list(get_args(ModeName)),
+                        help="control mode of the default session")
+    parser.add_argument("--switcher", default="fuzzy", choices=list(get_args(SwitcherName)),
+                        help="EMICS switcher of the default session")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the default session")
+    parser.add_argument("--rate", dest="sim_rate_hz", type=float, default=20.0,
+                        help="simulation rate (Hz, default 20)")
+    parser.add_argument("--time-scale", type=float, default=1.0,
+                        help="simulated seconds per wall-clock second (default 1)")
+    parser.add_argument("--web-dir", default=None, help="folder of the browser UI")
+    parser.add_argument("--open", dest="open_browser", action="store_true",
+                        help="open the UI in a browser")
+    parser.add_argument("--log-level", default="info",
+                        choices=["critical", "error", "warning", "info", "debug"])
+
+
+def serve_from_args(args: argparse.Namespace) -> int:
+    """Run :func:`run_server` from parsed :func:`add_serve_arguments` options; exit status."""
+    run_server(host=args.host, port=args.port, arena=args.arena, mode=args.mode,
+               switcher=args.switcher, open_browser=args.open_browser, seed=args.seed,
+               sim_rate_hz=args.sim_rate_hz, web_dir=args.web_dir, log_level=args.log_level,
+               time_scale=args.time_scale)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="ocu-sim serve", description=__doc__)
+    add_serve_arguments(parser)
+    return serve_from_args(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

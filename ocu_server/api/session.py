@@ -1,0 +1,437 @@
+"""A live session: one Trial stepped in real time, its connected clients and the driver lease.
+
+The tick loop uses absolute deadlines: tick k is due at ``start + k * period`` on the event loop's
+monotonic clock (``period = dt / time_scale``), so sleeping late never accumulates drift. A late
+tick runs at once (no sleep) and its lateness is recorded; only when the loop falls more than
+``max_catchup_s`` behind is the schedule re-anchored (the missed ticks are counted, not run).
+
+Everything here runs on one asyncio event loop: command handling is synchronous and only fills the
+pending input, which the next tick hands to the Trial.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+import uuid
+from collections import deque
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ocu_server.api.encode import arena_message, event_messages, path_msg, scan_msg, state_message
+from ocu_server.api.protocol import (
+    ArenaMsg,
+    CancelGoalCommand,
+    ClientMessage,
+    ErrorMessage,
+    GoalCommand,
+    HelloMessage,
+    LimitsMsg,
+    LoaCommand,
+    PathMsg,
+    PingCommand,
+    PongMessage,
+    Role,
+    RoleMessage,
+    ScanMsg,
+    StateMessage,
+    TakeOverCommand,
+    TaskAnswerCommand,
+    TeleopCommand,
+)
+from ocu_server.api.settings import ServerSettings
+from ocu_server.api.timing import TickStats
+from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.trial import Trial
+from ocu_server.trial.types import Event, OperatorInput, TrialState
+
+log = logging.getLogger("ocu_server.api")
+
+SERVER_NAME = "ocu-sim"
+LOAS = ["stop", "teleoperation", "autonomy"]
+CLOSE_SESSION_GONE = 4410
+CLOSE_TOO_SLOW = 4008
+
+SendText = Callable[[str], Awaitable[None]]
+CloseFn = Callable[[int, str], Awaitable[None]]
+
+
+class ClientConn:
+    """One WebSocket client: its role and an outbox drained by its own sender task.
+
+    State frames are droppable: when more than ``limit`` frames are queued (a slow client) the
+    oldest queued state frame is dropped; other messages are never dropped.
+    """
+
+    def __init__(self, client_id: str, limit: int) -> None:
+        self.id = client_id
+        self.role: Role = "observer"
+        self.limit = limit
+        self._outbox: deque[tuple[str, bool]] = deque()
+        self._wake = asyncio.Event()
+        self._close: tuple[int, str] | None = None
+        self.sent_states = 0
+        self.dropped_states = 0
+        self.connected_at = time.time()
+
+    def send(self, text: str, droppable: bool = False) -> None:
+        """Queue one text frame (non-blocking)."""
+        if self._close is not None:
+            return
+        if droppable and len(self._outbox) >= self.limit:
+            for i, (_, d) in enumerate(self._outbox):
+                if d:
+                    del self._outbox[i]
+                    self.dropped_states += 1
+                    break
+            else:
+                self.dropped_states += 1
+                return
+        elif len(self._outbox) >= 16 * self.limit:
+            self.close_after_flush(CLOSE_TOO_SLOW, "client too slow")
+            return
+        self._outbox.append((text, droppable))
+        self._wake.set()
+
+    def close_after_flush(self, code: int, reason: str) -> None:
+        """Send what is queued, then close the socket with ``code``."""
+        if self._close is None:
+            self._close = (code, reason)
+            self._wake.set()
+
+    async def run_sender(self, send_text: SendText, close: CloseFn) -> None:
+        """Drain the outbox until closed or the socket fails."""
+        try:
+            while True:
+                while self._outbox:
+                    text, droppable = self._outbox.popleft()
+                    await send_text(text)
+                    if droppable:
+                        self.sent_states += 1
+                if self._close is not None:
+                    with contextlib.suppress(Exception):
+                        await close(*self._close)
+                    return
+                self._wake.clear()
+                await self._wake.wait()
+        except Exception:  # the socket went away; the receive loop notices and detaches
+            return
+
+
+@dataclass
+class _Pending:
+    """Operator input accumulated between two ticks (latest wins per field)."""
+
+    teleop: Twist2D | None = None
+    goal: Pose2D | None = None
+    cancel_goal: bool = False
+    loa: str | None = None
+    loa_requester: str | None = None
+    loa_ref: int | None = None
+    task_answer: dict[str, Any] | None = None
+    ack: int | None = None
+
+    def take(self) -> tuple[OperatorInput, tuple[str | None, int | None], int | None]:
+        inp = OperatorInput(teleop=self.teleop, goal=self.goal, cancel_goal=self.cancel_goal,
+                            loa=self.loa, task_answer=self.task_answer)
+        out = (inp, (self.loa_requester, self.loa_ref), self.ack)
+        self.teleop = self.goal = self.loa = self.loa_requester = self.task_answer = None
+        self.loa_ref = None
+        self.cancel_goal = False
+        self.ack = None
+        return out
+
+
+class Session:
+    """One Trial under a real-time clock plus its clients. Create with :meth:`start`."""
+
+    def __init__(self, session_id: str, arena: Any, trial: Trial, settings: ServerSettings, *,
+                 arena_name: str, mode: str, switcher: str, seed: int, phase_s: float) -> None:
+        self.id = session_id
+        self.arena = arena
+        self.trial = trial
+        self.settings = settings
+        self.arena_name = arena_name
+        self.mode = mode
+        self.switcher = switcher
+        self.seed = seed
+        self.created = time.time()
+        self.dt = float(trial.dt)
+        self.period_s = self.dt / settings.time_scale
+        self.phase_s = phase_s % self.period_s
+        self.stats = TickStats(self.period_s)
+        self.clients: dict[str, ClientConn] = {}
+        self.driver: str | None = None
+        self.failed: str | None = None
+        self.closed = False
+        self._pending = _Pending()
+        self._ack: int | None = None
+        self._arena_msg: ArenaMsg = arena_message(arena)
+        lim = trial.limits
+        self._limits = LimitsMsg(max_v=lim.max_v, max_reverse_v=lim.max_reverse_v,
+                                 max_w=lim.max_w)
+        self._bounds = arena.static_map.bounds
+        self._last_scan_t: float | None = None
+        self._last_path_version: int | None = None
+        self._scan: ScanMsg | None = None
+        self._path: PathMsg | None = None
+        self.latest: TrialState | None = None
+        self._latest_msg: StateMessage | None = None
+        self._rng = np.random.default_rng(np.random.SeedSequence([seed, 0x0C0]))
+        self._last_due = 0.0
+        self._task: asyncio.Task[None] | None = None
+
+    # ---------------------------------------------------------------------- lifecycle
+    def start(self) -> None:
+        """Start the tick loop on the running event loop."""
+        self._task = asyncio.get_running_loop().create_task(self._run(), name=f"session-{self.id}")
+
+    async def stop(self) -> None:
+        """Stop ticking and close every client with 4410."""
+        self.closed = True
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._task
+        for c in list(self.clients.values()):
+            c.send(ErrorMessage(code="session_closed",
+                                message=f"session {self.id} was closed").model_dump_json())
+            c.close_after_flush(CLOSE_SESSION_GONE, "session closed")
+
+    async def _run(self) -> None:
+        loop = asyncio.get_running_loop()
+        start = loop.time() + self.phase_s
+        k = 0
+        try:
+            while not self.closed:
+                deadline = start + k * self.period_s
+                now = loop.time()
+                if deadline > now:
+                    await asyncio.sleep(deadline - now)
+                    now = loop.time()
+                else:
+                    await asyncio.sleep(0)  # catching up: still let I/O run
+                    now = loop.time()
+                lateness = max(0.0, now - deadline)
+                if lateness > self.settings.max_catchup_s:
+                    skipped = int(lateness / self.period_s)
+                    k += skipped
+                    self.stats.reanchors += 1
+                    self.stats.skipped_ticks += skipped
+                await self._tick()
+                self.stats.record(lateness, loop.time() - now)
+                k += 1
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # one broken trial must not take the others down
+            log.exception("session %s failed", self.id)
+            self.failed = f"{type(exc).__name__}: {exc}"
+            for c in list(self.clients.values()):
+                c.send(ErrorMessage(code="session_failed", message=self.failed).model_dump_json())
+                c.close_after_flush(1011, "session failed")
+
+    async def _tick(self) -> None:
+        inp, loa_requester, ack = self._pending.take()
+        if ack is not None:
+            self._ack = ack
+        if self.settings.step_in_thread:
+            events = await asyncio.to_thread(self.trial.step, inp)
+        else:
+            events = self.trial.step(inp)
+        state = self.trial.snapshot()
+        self._publish(state, events, loa_requester)
+
+    # ---------------------------------------------------------------------- publishing
+    def _publish(self, state: TrialState, events: list[Event],
+                 loa_requester: tuple[str | None, int | None]) -> None:
+        self.latest = state
+        scan = None
+        if state.scan is not None and state.scan.t != self._last_scan_t:
+            scan = scan_msg(state.scan, self.settings.scan_beams)
+            self._last_scan_t = state.scan.t
+            self._scan = scan
+        path = None
+        if state.path_version != self._last_path_version:
+            path = path_msg(state.path, state.path_version)
+            self._last_path_version = state.path_version
+            self._path = path
+        msg = state_message(state, scan, path, self._ack)
+        self._latest_msg = msg
+        exclude = {k for k, v in (("scan", scan), ("path", path)) if v is None}
+        frames: list[tuple[str, bool]] = [(msg.model_dump_json(exclude=exclude), True)]
+        for ev in events:
+            if ev.type == "loa_refused":
+                self._refused(ev, loa_requester)
+                continue
+            frames.extend((m.model_dump_json(), False) for m in event_messages(ev))
+        self._downlink(frames, state.comms)
+
+    def _refused(self, ev: Event, requester_ref: tuple[str | None, int | None]) -> None:
+        requester, ref = requester_ref
+        reason = str(ev.data.get("reason", "refused"))
+        err = ErrorMessage(code="loa_refused", message=f"LOA request refused: {reason}",
+                           ref=ref, details={k: str(v) for k, v in ev.data.items()})
+        target = self.clients.get(requester) if requester else None
+        if target is None and self.driver is not None:
+            target = self.clients.get(self.driver)
+        if target is not None:
+            target.send(err.model_dump_json())
+
+    def _downlink(self, frames: list[tuple[str, bool]], comms: dict[str, float] | None) -> None:
+        """Deliver now, or after the weak-comms delay (latency + |N(0, jitter)|, in order).
+
+        With ``drop_rate`` a state frame is lost (events never are: the link is TCP-like).
+        """
+        loop = asyncio.get_running_loop()
+        now = loop.time()
+        delay = 0.0
+        if comms is not None:
+            latency = float(comms.get("latency_ms", 0.0)) / 1e3
+            jitter = float(comms.get("jitter_ms", 0.0)) / 1e3
+            drop = float(comms.get("drop_rate", 0.0))
+            u, z = float(self._rng.random()), float(self._rng.normal())
+            delay = max(0.0, latency + abs(z) * jitter) / self.settings.time_scale
+            if u < drop:
+                frames = [f for f in frames if not f[1]]
+        due = max(now + delay, self._last_due)
+        self._last_due = due
+        if due <= now:
+            self._broadcast(frames)
+        else:
+            loop.call_at(due, self._broadcast, frames)
+
+    def _broadcast(self, frames: list[tuple[str, bool]]) -> None:
+        for c in self.clients.values():
+            for text, droppable in frames:
+                c.send(text, droppable)
+
+    # ---------------------------------------------------------------------- clients
+    def attach(self, want_observer: bool = False) -> ClientConn:
+        """Add a client; it becomes the driver if the lease is free. Queues its ``hello``."""
+        c = ClientConn(uuid.uuid4().hex[:12], self.settings.outbox_limit)
+        if self.driver is None and not want_observer:
+            self.driver = c.id
+            c.role = "driver"
+        self.clients[c.id] = c
+        c.send(self.hello(c).model_dump_json())
+        return c
+
+    def detach(self, client: ClientConn) -> None:
+        """Remove a client; a leaving driver releases the lease and the command is zeroed."""
+        self.clients.pop(client.id, None)
+        if self.driver == client.id:
+            self.driver = None
+            self._pending.teleop = Twist2D(0.0, 0.0)
+
+    def hello(self, c: ClientConn) -> HelloMessage:
+        state = None
+        if self._latest_msg is not None:
+            state = self._latest_msg.model_copy(update={"scan": self._scan, "path": self._path})
+        return HelloMessage(server=SERVER_NAME, session=self.id, role=c.role, client_id=c.id,
+                            mode=self.mode, switcher=self.switcher,
+                            sim_rate_hz=1.0 / self.dt, arena=self._arena_msg,
+                            limits=self._limits, loas=LOAS, state=state)
+
+    def take_over(self, c: ClientConn) -> None:
+        """Give ``c`` the driver lease; the previous driver becomes an observer."""
+        old = self.driver
+        if old == c.id:
+            c.send(RoleMessage(role="driver", driver=c.id).model_dump_json())
+            return
+        self.driver = c.id
+        c.role = "driver"
+        self._pending.teleop = Twist2D(0.0, 0.0)  # never inherit the old driver's stick
+        c.send(RoleMessage(role="driver", driver=c.id).model_dump_json())
+        if old is not None and old in self.clients:
+            prev = self.clients[old]
+            prev.role = "observer"
+            prev.send(RoleMessage(role="observer", driver=c.id).model_dump_json())
+
+    def submit(self, c: ClientConn, msg: ClientMessage) -> list[ErrorMessage]:
+        """Apply one validated client message; returns the replies (errors / warnings)."""
+        if isinstance(msg, PingCommand):
+            t = self.latest.t if self.latest is not None else 0.0
+            c.send(PongMessage(client_time=msg.client_time, server_time=time.time(),
+                               t=round(t, 4)).model_dump_json())
+            return []
+        if isinstance(msg, TakeOverCommand):
+            self.take_over(c)
+            return []
+        ref = msg.seq
+        if c.id != self.driver:
+            return [ErrorMessage(code="not_driver", ref=ref,
+                                 message="observers cannot command; send take_over first")]
+        replies: list[ErrorMessage] = []
+        p = self._pending
+        if isinstance(msg, TeleopCommand):
+            cmd, changed = self.trial.limits.clamp(Twist2D(msg.v, msg.w))
+            if changed:
+                replies.append(ErrorMessage(
+                    code="clamped", severity="warning", ref=ref,
+                    message=f"teleop clamped to the robot's limits: v={cmd.v}, w={cmd.w}",
+                    details={"requested": {"v": msg.v, "w": msg.w},
+                             "applied": {"v": cmd.v, "w": cmd.w},
+                             "limits": self._limits.model_dump()}))
+            p.teleop = cmd
+        elif isinstance(msg, GoalCommand):
+            x0, y0, x1, y1 = self._bounds
+            if not (x0 <= msg.x <= x1 and y0 <= msg.y <= y1):
+                return [ErrorMessage(code="out_of_map", ref=ref,
+                                     message=f"goal ({msg.x}, {msg.y}) is outside the map "
+                                             f"[{x0}, {x1}] x [{y0}, {y1}] m")]
+            p.goal = Pose2D(msg.x, msg.y, wrap_angle(msg.theta))
+            p.cancel_goal = False
+        elif isinstance(msg, CancelGoalCommand):
+            p.goal = None
+            p.cancel_goal = True
+        elif isinstance(msg, LoaCommand):
+            p.loa = msg.loa
+            p.loa_requester = c.id
+            p.loa_ref = ref
+        elif isinstance(msg, TaskAnswerCommand):
+            p.task_answer = msg.answer
+        if ref is not None:
+            p.ack = ref
+        return replies
+
+    # ---------------------------------------------------------------------- REST views
+    def info(self) -> dict[str, Any]:
+        s = self.latest
+        return {
+            "id": self.id, "arena": self.arena_name, "mode": self.mode,
+            "switcher": self.switcher, "seed": self.seed, "sim_rate_hz": 1.0 / self.dt,
+            "created": self.created, "clients": len(self.clients),
+            "driver_connected": self.driver is not None,
+            "tick": s.tick if s is not None else 0, "t": s.t if s is not None else 0.0,
+            "failed": self.failed, "ws": f"/ws/sessions/{self.id}",
+        }
+
+    def detail(self) -> dict[str, Any]:
+        from ocu_server.api.encode import jsonable
+
+        out = self.info()
+        if self._latest_msg is not None:
+            full = self._latest_msg.model_copy(update={"scan": None, "path": self._path})
+            out["state"] = full.model_dump(mode="json", exclude={"scan"})
+        else:
+            out["state"] = None
+        try:
+            out["metrics"] = jsonable(self.trial.summary())
+        except Exception as exc:  # metrics are informative; never fail the request
+            out["metrics"] = {"error": str(exc)}
+        out["timing"] = self.stats.summary()
+        out["frames"] = {c.id: {"role": c.role, "sent_states": c.sent_states,
+                                "dropped_states": c.dropped_states}
+                         for c in self.clients.values()}
+        return out
+
+
+def phase_for(index: int, period_s: float) -> float:
+    """Spread sessions' tick phases over the period (golden-ratio sequence), s."""
+    return math.fmod(index * 0.6180339887498949, 1.0) * period_s

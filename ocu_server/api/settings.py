@@ -1,0 +1,62 @@
+"""Server configuration (one pydantic model; defaults are what ``ocu-sim serve`` uses)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+ModeName = Literal["teleop", "autonomy", "hi", "mi", "ri"]
+SwitcherName = Literal["fuzzy", "threshold", "none"]
+
+LOOPBACK_HOSTS = frozenset(("127.0.0.1", "localhost", "::1", "[::1]"))
+
+
+def default_web_dir() -> Path:
+    """``$OCU_WEB_DIR``, else ``web/`` next to the package (source checkout), else ``./web``."""
+    env = os.environ.get("OCU_WEB_DIR")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parent.parent.parent / "web"
+    return here if here.is_dir() else Path.cwd() / "web"
+
+
+class ServerSettings(BaseModel):
+    """How the server runs: bind address, the default session, limits of the protocol.
+
+    Rates in Hz, times in s, sizes in bytes.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    arena: str = "sim_maze"
+    mode: ModeName = "mi"
+    switcher: SwitcherName = "fuzzy"
+    seed: int = Field(0, ge=0)
+    sim_rate_hz: float = Field(20.0, gt=0.0, le=200.0)
+    time_scale: float = Field(1.0, gt=0.0, le=100.0)  # wall-clock speed-up of every session
+    default_session: str | None = "default"  # id of the session created at start-up (None: none)
+    max_sessions: int = Field(64, ge=1, le=1024)
+    max_clients_per_session: int = Field(16, ge=1, le=256)
+    scan_beams: int = Field(271, ge=2, le=4096)  # laser beams per state frame (decimated)
+    max_frame_bytes: int = Field(64 * 1024, ge=256)  # larger frames get an ``error``
+    ws_max_size: int = Field(1024 * 1024, ge=1024)  # larger frames close the socket (1009)
+    rate_limit_per_s: float = Field(100.0, gt=0.0)  # token bucket refill (messages/s)
+    rate_limit_burst: float = Field(100.0, ge=1.0)  # token bucket capacity (messages)
+    outbox_limit: int = Field(64, ge=2)  # queued frames per client before states are dropped
+    max_catchup_s: float = Field(2.0, gt=0.0)  # later than this: re-anchor instead of catching up
+    step_in_thread: bool = False  # run Trial.step in a worker thread instead of the event loop
+    allowed_origins: list[str] = Field(default_factory=list)  # extra WS origins, e.g. a dev UI
+    allowed_hosts: list[str] = Field(default_factory=list)  # extra Host names when on loopback
+    web_dir: Path = Field(default_factory=default_web_dir)
+    open_browser: bool = False
+    log_level: str = "info"
+
+    @property
+    def loopback(self) -> bool:
+        """True when the server only listens on the loopback interface."""
+        return self.host in LOOPBACK_HOSTS or self.host.startswith("127.")

@@ -1,0 +1,1 @@
+"""ocu_server.nav."""

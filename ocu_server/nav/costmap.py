@@ -1,0 +1,381 @@
+"""ROS costmap_2d-style cost grids: static layer + inflation, and a rolling local costmap.
+
+Cost values (uint8) follow costmap_2d: 0 free .. 252 inflated, 253 inscribed (the robot centre
+here means a certain collision), 254 lethal (an obstacle cell), 255 no information (unknown).
+Grids are world-aligned, ``data[iy, ix]``, row 0 = lowest y (as :class:`OccupancyMap`); the world
+position of the lower-left corner of cell (0, 0) is ``(origin_x, origin_y)`` (m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+from scipy import ndimage
+
+from ocu_server.arena.occupancy import OccupancyMap
+from ocu_server.geometry import Pose2D
+
+FREE_SPACE = 0
+MAX_NON_OBSTACLE = 252
+INSCRIBED = 253
+LETHAL = 254
+NO_INFORMATION = 255
+
+P3DX_FOOTPRINT: tuple[tuple[float, float], ...] = (
+    (0.22, 0.21), (0.22, -0.21), (-0.23, -0.21), (-0.23, 0.21))
+"""Pioneer 3-DX footprint corners (m, robot frame: x forward, y left)."""
+
+LASER_OFFSET = Pose2D(-0.15, 0.0, 0.0)
+"""Laser pose in the robot frame (m, rad): 0.15 m behind the base centre."""
+
+U8Array = npt.NDArray[np.uint8]
+F32Array = npt.NDArray[np.float32]
+F64Array = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+def inscribed_radius(footprint: tuple[tuple[float, float], ...]) -> float:
+    """Radius (m) of the largest origin-centred circle inside the footprint polygon."""
+    pts = np.asarray(footprint, dtype=np.float64)
+    a, b = pts, np.roll(pts, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", -a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    closest = a + t[:, None] * ab
+    return float(np.min(np.hypot(closest[:, 0], closest[:, 1])))
+
+
+def circumscribed_radius(footprint: tuple[tuple[float, float], ...]) -> float:
+    """Radius (m) of the smallest origin-centred circle containing the footprint."""
+    pts = np.asarray(footprint, dtype=np.float64)
+    return float(np.max(np.hypot(pts[:, 0], pts[:, 1])))
+
+
+def cost_of_distance(distance: npt.ArrayLike, inscribed: float, inflation_radius: float,
+                     cost_scaling_factor: float) -> U8Array:
+    """costmap_2d ``computeCost``: cost of a cell at ``distance`` (m) from the nearest obstacle."""
+    d = np.asarray(distance, dtype=np.float64)
+    decay = np.floor(MAX_NON_OBSTACLE * np.exp(-cost_scaling_factor * (d - inscribed)))
+    eps = 1e-6  # distances come from float32 cell counts x resolution: 22 x 0.025 is 0.55
+    cost = np.where(d <= inflation_radius + eps, decay, 0.0)
+    cost = np.where(d <= inscribed + eps, INSCRIBED, cost)
+    cost = np.where(d <= 0.0, LETHAL, cost)
+    return np.clip(cost, 0, LETHAL).astype(np.uint8)
+
+
+def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
+            inflation_radius: float = 0.55, cost_scaling_factor: float = 10.0,
+            unknown: BoolArray | None = None) -> tuple[U8Array, F32Array]:
+    """Inflate lethal cells with the costmap_2d formula.
+
+    Returns ``(cost, distance)``: uint8 costs (254 on obstacles, 253 within ``inscribed_radius``,
+    ``floor(252 exp(-k (d - r_ins)))`` out to ``inflation_radius``, then 0; ``unknown`` cells, if
+    given and not within the inscribed radius, become 255) and the float32 distance (m) from each
+    cell centre to the nearest obstacle *or unknown* cell centre (``inf`` if none) — what the
+    local planner's footprint must keep clear of.
+    """
+    if obstacles.any():
+        dist = ndimage.distance_transform_edt(~obstacles).astype(np.float32) \
+            * np.float32(resolution)
+    else:
+        dist = np.full(obstacles.shape, np.inf, dtype=np.float32)
+    cost = cost_of_distance(dist, inscribed_radius, inflation_radius, cost_scaling_factor)
+    if unknown is not None and unknown.any():
+        cost[unknown & (cost < INSCRIBED)] = NO_INFORMATION
+        dist = ndimage.distance_transform_edt(~(obstacles | unknown)).astype(np.float32) \
+            * np.float32(resolution)
+    return cost, dist
+
+
+class CostmapConfig(BaseModel):
+    """Costmap parameters (2017 experiment: inflation 0.55 m, cells 0.025 m, window 4 x 4 m)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    resolution: float = Field(0.025, gt=0.0, le=1.0, description="cell size (m)")
+    inflation_radius: float = Field(0.55, ge=0.0, le=5.0, description="m")
+    cost_scaling_factor: float = Field(10.0, ge=0.0, le=100.0, description="1/m")
+    footprint: tuple[tuple[float, float], ...] = Field(P3DX_FOOTPRINT, min_length=3)
+    unknown_is_lethal: bool = Field(
+        False, description="static unknown cells become lethal (and inflated) instead of 255")
+    window_size: float = Field(4.0, gt=0.5, le=20.0, description="local window side (m)")
+    obstacle_range: float = Field(4.0, gt=0.0, le=30.0, description="max marking range (m)")
+    raytrace_range: float = Field(4.0, gt=0.0, le=30.0, description="max clearing range (m)")
+    use_static_layer: bool = Field(True, description="local costmap includes the static map")
+
+    @property
+    def inscribed_radius(self) -> float:
+        return inscribed_radius(self.footprint)
+
+    @property
+    def circumscribed_radius(self) -> float:
+        return circumscribed_radius(self.footprint)
+
+
+@dataclass(eq=False)
+class Costmap:
+    """A uint8 cost grid placed in the world frame, with distances (m) to the obstacles."""
+
+    data: U8Array
+    resolution: float
+    origin_x: float
+    origin_y: float
+    distance: F32Array | None = None
+    """Distance (m) from each cell centre to the nearest lethal or unknown cell (inf if none)."""
+
+    @property
+    def height(self) -> int:
+        return int(self.data.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.data.shape[1])
+
+    def world_to_cell(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[npt.NDArray[np.intp],
+                                                                         npt.NDArray[np.intp]]:
+        """Cell indices (ix, iy) of world points (m); may be out of bounds."""
+        ix = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution)
+        iy = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution)
+        return ix.astype(np.intp), iy.astype(np.intp)
+
+    def cell_to_world(self, ix: npt.ArrayLike, iy: npt.ArrayLike) -> tuple[F64Array, F64Array]:
+        """World coordinates (m) of cell centres."""
+        x = self.origin_x + (np.asarray(ix, dtype=np.float64) + 0.5) * self.resolution
+        y = self.origin_y + (np.asarray(iy, dtype=np.float64) + 0.5) * self.resolution
+        return x, y
+
+    def cost_at(self, x: npt.ArrayLike, y: npt.ArrayLike) -> U8Array:
+        """Costs at world points (m); outside the grid = 255 (no information)."""
+        ix, iy = self.world_to_cell(x, y)
+        inside = (ix >= 0) & (ix < self.width) & (iy >= 0) & (iy < self.height)
+        out = np.full(ix.shape, NO_INFORMATION, dtype=np.uint8)
+        out[inside] = self.data[iy[inside], ix[inside]]
+        return out
+
+    def window(self, cx: float, cy: float, size: float) -> Costmap:
+        """A world-aligned ``size`` x ``size`` m sub-grid centred near (cx, cy) (m).
+
+        Cells outside this costmap are 255 with distance ``inf``. If this costmap is already
+        no larger than the requested window it is returned unchanged.
+        """
+        n = round(size / self.resolution)
+        if self.width <= n and self.height <= n:
+            return self
+        ix0 = round((cx - self.origin_x) / self.resolution) - n // 2
+        iy0 = round((cy - self.origin_y) / self.resolution) - n // 2
+        data = np.full((n, n), NO_INFORMATION, dtype=np.uint8)
+        dist = np.full((n, n), np.inf, dtype=np.float32)
+        sx0, sy0 = max(ix0, 0), max(iy0, 0)
+        sx1, sy1 = min(ix0 + n, self.width), min(iy0 + n, self.height)
+        if sx1 > sx0 and sy1 > sy0:
+            data[sy0 - iy0:sy1 - iy0, sx0 - ix0:sx1 - ix0] = self.data[sy0:sy1, sx0:sx1]
+            if self.distance is not None:
+                dist[sy0 - iy0:sy1 - iy0, sx0 - ix0:sx1 - ix0] = self.distance[sy0:sy1, sx0:sx1]
+        if self.distance is None:
+            dist = _distance_from_cost(data, self.resolution)
+        return Costmap(data, self.resolution, self.origin_x + ix0 * self.resolution,
+                       self.origin_y + iy0 * self.resolution, dist)
+
+
+def _distance_from_cost(data: U8Array, resolution: float) -> F32Array:
+    lethal = (data == LETHAL) | (data == NO_INFORMATION)
+    if not lethal.any():
+        return np.full(data.shape, np.inf, dtype=np.float32)
+    dist: F32Array = ndimage.distance_transform_edt(~lethal).astype(np.float32)
+    return dist * np.float32(resolution)
+
+
+def resample_map(world_map: OccupancyMap, resolution: float) -> OccupancyMap:
+    """Resample an occupancy map to ``resolution`` (m/cell), conservatively.
+
+    Each target cell takes the worst source cell it overlaps (occupied > unknown > free), so thin
+    walls survive down-sampling; up-sampling is an exact nearest-cell copy.
+    """
+    if math.isclose(world_map.resolution, resolution, rel_tol=1e-9):
+        return world_map
+    w = max(1, round(world_map.width_m / resolution))
+    h = max(1, round(world_map.height_m / resolution))
+    ratio = resolution / world_map.resolution
+    rank = np.zeros(world_map.data.shape, dtype=np.uint8)  # 2 occupied, 1 unknown, 0 free
+    rank[world_map.unknown] = 1
+    rank[world_map.occupied] = 2
+    if ratio > 1.0:  # coarser: max over the source cells each target cell overlaps
+        cols = np.minimum(np.floor(np.arange(w) * ratio + 1e-9).astype(np.intp),
+                          world_map.width - 1)
+        rows = np.minimum(np.floor(np.arange(h) * ratio + 1e-9).astype(np.intp),
+                          world_map.height - 1)
+        r = np.maximum.reduceat(np.maximum.reduceat(rank, rows, axis=0), cols, axis=1)
+    else:  # finer: nearest source cell of each target cell centre
+        cols = np.minimum(np.floor((np.arange(w) + 0.5) * ratio).astype(np.intp),
+                          world_map.width - 1)
+        rows = np.minimum(np.floor((np.arange(h) + 0.5) * ratio).astype(np.intp),
+                          world_map.height - 1)
+        r = rank[np.ix_(rows, cols)]
+    out = np.zeros((h, w), dtype=np.int8)
+    out[r == 1] = -1
+    out[r == 2] = 100
+    return OccupancyMap(out, resolution, world_map.origin_x, world_map.origin_y)
+
+
+@dataclass(eq=False)
+class StaticCostmap(Costmap):
+    """Static layer (occupied -> lethal, unknown -> 255 or lethal) plus inflation."""
+
+    config: CostmapConfig = field(default_factory=CostmapConfig)
+    lethal_mask: BoolArray | None = None
+    unknown_mask: BoolArray | None = None
+
+    @classmethod
+    def from_map(cls, world_map: OccupancyMap, config: CostmapConfig | None = None
+                 ) -> StaticCostmap:
+        """Build the static + inflation costmap of ``world_map`` at ``config.resolution``."""
+        cfg = config or CostmapConfig()
+        m = resample_map(world_map, cfg.resolution)
+        lethal = m.occupied.copy()
+        unknown = m.unknown.copy()
+        if cfg.unknown_is_lethal:
+            lethal |= unknown
+            unknown[:] = False
+        cost, dist = inflate(lethal, cfg.resolution, cfg.inscribed_radius, cfg.inflation_radius,
+                             cfg.cost_scaling_factor, unknown)
+        return cls(cost, cfg.resolution, m.origin_x, m.origin_y, dist, cfg, lethal, unknown)
+
+
+class LocalCostmap:
+    """Rolling ``window_size`` square costmap centred on the robot, marked/cleared by the laser.
+
+    Marking: scan end points closer than ``obstacle_range`` (and not at the sensor's maximum
+    range) become obstacles. Clearing: every window cell that lies within the laser's field of
+    view, closer than both ``raytrace_range`` and the range measured by the beam pointing at it,
+    is cleared. This polar look-up is the vectorised equivalent of raytracing free space along
+    each beam (O(cells) instead of O(beams x samples)); with 0.25 deg beams a 4 m beam is denser
+    than the 0.025 m grid. The obstacle layer persists between updates (rolling with the window)
+    until cleared, like costmap_2d's ObstacleLayer. The static layer is added underneath, then
+    everything is inflated.
+    """
+
+    def __init__(self, config: CostmapConfig | None = None,
+                 static_map: StaticCostmap | None = None) -> None:
+        self.config = config or CostmapConfig()
+        self.static = static_map
+        self.n = round(self.config.window_size / self.config.resolution)
+        self._obstacles: BoolArray = np.zeros((self.n, self.n), dtype=np.bool_)
+        self._ix0: int | None = None
+        self._iy0: int | None = None
+        self._costmap: Costmap | None = None
+        # World-aligned grid, aligned with the static costmap's cells when there is one.
+        self._gx = static_map.origin_x if static_map is not None else 0.0
+        self._gy = static_map.origin_y if static_map is not None else 0.0
+
+    @property
+    def costmap(self) -> Costmap:
+        """The latest inflated window (all 255 before the first update)."""
+        if self._costmap is None:
+            res = self.config.resolution
+            return Costmap(np.full((self.n, self.n), NO_INFORMATION, np.uint8), res, 0.0, 0.0,
+                           np.full((self.n, self.n), np.inf, np.float32))
+        return self._costmap
+
+    @property
+    def obstacles(self) -> BoolArray:
+        """The obstacle layer (bool, window cells) — a copy."""
+        return self._obstacles.copy()
+
+    def clear(self, keep_within: float | None = None) -> None:
+        """Recovery reset: forget laser obstacles (outside a ``keep_within`` m square if given)."""
+        if keep_within is None or self._ix0 is None:
+            self._obstacles[:] = False
+        else:
+            half = round(keep_within / 2.0 / self.config.resolution)
+            c = self.n // 2
+            keep = np.zeros_like(self._obstacles)
+            keep[max(c - half, 0):c + half, max(c - half, 0):c + half] = True
+            self._obstacles &= keep
+        self._rebuild()
+
+    def _roll_to(self, pose: Pose2D) -> None:
+        res = self.config.resolution
+        ix0 = math.floor((pose.x - self._gx) / res) - self.n // 2
+        iy0 = math.floor((pose.y - self._gy) / res) - self.n // 2
+        if self._ix0 is not None and self._iy0 is not None:
+            dx, dy = ix0 - self._ix0, iy0 - self._iy0
+            if dx or dy:
+                moved = np.zeros_like(self._obstacles)
+                if abs(dx) < self.n and abs(dy) < self.n:
+                    src = self._obstacles[max(dy, 0):self.n + min(dy, 0),
+                                          max(dx, 0):self.n + min(dx, 0)]
+                    moved[max(-dy, 0):self.n + min(-dy, 0),
+                          max(-dx, 0):self.n + min(-dx, 0)] = src
+                self._obstacles = moved
+        self._ix0, self._iy0 = ix0, iy0
+
+    def update(self, pose: Pose2D, ranges: npt.ArrayLike, angles: npt.ArrayLike,
+               laser_offset: Pose2D = LASER_OFFSET, range_max: float = 30.0
+               ) -> Costmap:
+        """Roll the window to ``pose`` (world, m/rad), clear and mark with a scan, re-inflate.
+
+        ``ranges`` (m) and ``angles`` (rad, laser frame) are per beam; ``laser_offset`` is the
+        laser pose in the robot frame. Returns the new :attr:`costmap`.
+        """
+        cfg = self.config
+        res = cfg.resolution
+        self._roll_to(pose)
+        assert self._ix0 is not None and self._iy0 is not None
+        r = np.asarray(ranges, dtype=np.float64)
+        a = np.asarray(angles, dtype=np.float64)
+        lp = pose.compose(laser_offset.x, laser_offset.y, laser_offset.theta)
+        ox, oy = self._gx + self._ix0 * res, self._gy + self._iy0 * res
+        if r.size >= 2:
+            # Clearing by polar look-up of every window cell (see class docstring).
+            centres = (np.arange(self.n) + 0.5) * res
+            cx = centres[None, :] + ox - lp.x
+            cy = centres[:, None] + oy - lp.y
+            rho = np.hypot(cx, cy)
+            phi = np.arctan2(cy, cx) - lp.theta
+            phi = (phi + np.pi) % (2.0 * np.pi) - np.pi
+            step = (a[-1] - a[0]) / (a.size - 1)
+            k = np.rint((phi - a[0]) / step).astype(np.intp)
+            in_fov = (k >= 0) & (k < a.size)
+            beam = np.where(in_fov, r[np.clip(k, 0, a.size - 1)], 0.0)
+            limit = np.minimum(beam - 0.5 * res, cfg.raytrace_range)
+            self._obstacles &= ~(in_fov & (rho < limit))
+        hit = np.isfinite(r) & (r < min(cfg.obstacle_range, range_max - 1e-6))
+        if hit.any():
+            px = lp.x + r[hit] * np.cos(lp.theta + a[hit])
+            py = lp.y + r[hit] * np.sin(lp.theta + a[hit])
+            ix = np.floor((px - ox) / res).astype(np.intp)
+            iy = np.floor((py - oy) / res).astype(np.intp)
+            ok = (ix >= 0) & (ix < self.n) & (iy >= 0) & (iy < self.n)
+            self._obstacles[iy[ok], ix[ok]] = True
+        return self._rebuild()
+
+    def _rebuild(self) -> Costmap:
+        cfg = self.config
+        res = cfg.resolution
+        if self._ix0 is None or self._iy0 is None:
+            return self.costmap
+        lethal = self._obstacles.copy()
+        unknown: BoolArray | None = None
+        if cfg.use_static_layer and self.static is not None:
+            st = self.static
+            off_x = round((self._gx + self._ix0 * res - st.origin_x) / res)
+            off_y = round((self._gy + self._iy0 * res - st.origin_y) / res)
+            s_leth = np.zeros_like(lethal)
+            s_unk = np.ones_like(lethal)
+            sx0, sy0 = max(off_x, 0), max(off_y, 0)
+            sx1, sy1 = min(off_x + self.n, st.width), min(off_y + self.n, st.height)
+            if sx1 > sx0 and sy1 > sy0 and st.lethal_mask is not None \
+                    and st.unknown_mask is not None:
+                win = (slice(sy0 - off_y, sy1 - off_y), slice(sx0 - off_x, sx1 - off_x))
+                s_leth[win] = st.lethal_mask[sy0:sy1, sx0:sx1]
+                s_unk[win] = st.unknown_mask[sy0:sy1, sx0:sx1]
+            lethal |= s_leth
+            unknown = s_unk & ~lethal
+        cost, dist = inflate(lethal, res, cfg.inscribed_radius, cfg.inflation_radius,
+                             cfg.cost_scaling_factor, unknown)
+        self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
+                               self._gy + self._iy0 * res, dist)
+        return self._costmap

@@ -1,0 +1,495 @@
+"""base_local_planner's TrajectoryPlanner with ``dwa: true`` (the 2017 experiment's local planner).
+
+Per control tick, from the robot's pose (world, m/rad) and current velocity (m/s, rad/s):
+
+- dynamic window with dt = 1/controller_frequency: ``v in [max(min_vel_x, v - a dt),
+  max(min(max_vel_x, d_goal/sim_time, v + a dt), min_vel_x)]``, ``w in [max(-max_w, w - a_w dt),
+  min(max_w, w + a_w dt)]``; ``d_goal`` is the distance to the last path point inside the local
+  window (the end of base_local_planner's transformed plan, i.e. the goal once it is in view);
+- candidates: for each of ``vx_samples`` speeds, w = 0 and ``vtheta_samples - 1`` turn rates
+  (as the original loop: min, min + dw, ..., max - dw); rotations in place at the
+  ``vtheta_samples`` rates limited to ``|w| >= min_in_place_vel_theta``; an escape reverse at
+  ``escape_vel`` when nothing else is valid (which base_local_planner returns even if its
+  footprint hits something, and then stays in "escape" mode until the robot has moved 0.1 m or
+  turned 45 deg);
+- each candidate is rolled out at constant velocity over ``sim_time`` (closed-form arcs) at the
+  original step count ``int(max(|v| sim_time / sim_granularity, |w| / angular_sim_granularity)
+  + 0.5)``, the points being t = 0, dt, ..., (n - 1) dt as in the original; all candidates are
+  evaluated at once in numpy;
+- cost = pdist_scale * path_dist + gdist_scale * goal_dist + occdist_scale * occ_cost, with
+  path_dist / goal_dist (cells) taken at the last point: the 4-connected (Manhattan) distance to
+  the nearest global-path cell / to the local goal cell (closed form; the original's breadth-first
+  map grid also routes around obstacles, ours does not — see the report), occ_cost = the highest
+  costmap cost under the centre or the footprint outline;
+- a point is a collision if the centre cell is inscribed/lethal/unknown, any footprint outline
+  cell is lethal/unknown, or a footprint point leaves the window. The outline is checked cell by
+  cell only where an obstacle is within the circumscribed radius (elsewhere it cannot hit).
+- rotations replace the best forward trajectory when their cost is not higher; among them the
+  one whose ``heading_lookahead`` point is closest to the local goal wins, with the original's
+  anti-oscillation flags (after two ticks turning one way, the other way is barred until the
+  robot has moved ``oscillation_reset_dist``).
+
+Goal handling (TrajectoryPlannerROS): within ``xy_goal_tolerance`` of the final goal (latched if
+``latch_xy_goal_tolerance``) the robot first stops with the acceleration limits, then rotates in
+place to the goal heading; the goal is reached when the heading is within ``yaw_goal_tolerance``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+
+from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.nav.costmap import (
+    INSCRIBED,
+    LETHAL,
+    NO_INFORMATION,
+    P3DX_FOOTPRINT,
+    Costmap,
+    cost_of_distance,
+)
+from ocu_server.nav.costmap import circumscribed_radius as _circ
+from ocu_server.nav.costmap import inscribed_radius as _ins
+
+F64Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+COLLISION = -1.0
+UNREACHABLE = -2.0
+
+
+class DwaConfig(BaseModel):
+    """TrajectoryPlannerROS parameters (defaults: the 2017 experiment, the rest ROS defaults)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_vel_x: float = Field(0.4, gt=0.0, le=2.0, description="m/s")
+    min_vel_x: float = Field(0.1, ge=0.0, le=2.0, description="m/s")
+    max_vel_theta: float = Field(0.8, gt=0.0, le=5.0, description="rad/s")
+    min_vel_theta: float = Field(-0.8, ge=-5.0, lt=0.0, description="rad/s")
+    min_in_place_vel_theta: float = Field(0.4, ge=0.0, le=5.0, description="rad/s")
+    acc_lim_x: float = Field(0.5, gt=0.0, le=10.0, description="m/s^2")
+    acc_lim_theta: float = Field(2.0, gt=0.0, le=20.0, description="rad/s^2")
+    sim_time: float = Field(1.5, gt=0.0, le=10.0, description="s")
+    sim_granularity: float = Field(0.025, gt=0.0, le=1.0, description="m")
+    angular_sim_granularity: float = Field(0.025, gt=0.0, le=1.0, description="rad")
+    vx_samples: int = Field(13, ge=2, le=100)
+    vtheta_samples: int = Field(20, ge=2, le=200)
+    pdist_scale: float = Field(0.72, ge=0.0)
+    gdist_scale: float = Field(0.68, ge=0.0)
+    occdist_scale: float = Field(0.02, ge=0.0)
+    heading_lookahead: float = Field(0.325, ge=0.0, le=5.0, description="m")
+    escape_vel: float = Field(-0.1, le=0.0, ge=-2.0, description="m/s")
+    escape_reset_dist: float = Field(0.10, ge=0.0, description="m")
+    escape_reset_theta: float = Field(math.pi / 4.0, ge=0.0, description="rad")
+    oscillation_reset_dist: float = Field(0.05, ge=0.0, description="m")
+    controller_frequency: float = Field(10.0, gt=0.0, le=100.0, description="Hz")
+    xy_goal_tolerance: float = Field(0.2, gt=0.0, description="m")
+    yaw_goal_tolerance: float = Field(0.09, gt=0.0, description="rad")
+    latch_xy_goal_tolerance: bool = Field(True, description="once in xy tolerance, only rotate")
+    trans_stopped_velocity: float = Field(0.01, ge=0.0, description="m/s")
+    rot_stopped_velocity: float = Field(0.01, ge=0.0, description="rad/s")
+    prune_distance: float = Field(1.0, ge=0.0, description="drop path points behind until "
+                                  "one is within this distance (m), like prune_plan")
+    window_size: float = Field(4.0, gt=0.5, le=20.0, description="local window side (m)")
+    footprint: tuple[tuple[float, float], ...] = Field(P3DX_FOOTPRINT, min_length=3)
+    holonomic_robot: Literal[False] = False
+    dwa: Literal[True] = True
+
+
+@dataclass
+class DwaDebug:
+    """What the planner did this tick (for logs / the UI)."""
+
+    state: str = "idle"
+    """moving | escape | stopping | rotating_to_goal | reached | no_path | no_valid"""
+    window: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    """(v_min, v_max, w_min, w_max) of the dynamic window (m/s, rad/s)."""
+    n_candidates: int = 0
+    n_valid: int = 0
+    best_cost: float = -1.0
+    local_goal: tuple[float, float] | None = None
+    best_trajectory: F64Array | None = None
+    """(K, 3) x, y, theta of the chosen rollout (world frame)."""
+    reason: str = ""
+
+
+@dataclass
+class _Rollouts:
+    cost: F64Array
+    x_end: F64Array
+    y_end: F64Array
+    th_end: F64Array
+    xs: F64Array = field(repr=False)
+    ys: F64Array = field(repr=False)
+    ths: F64Array = field(repr=False)
+
+
+def _outline(footprint: tuple[tuple[float, float], ...], spacing: float) -> F64Array:
+    """Points (P, 2) along the closed footprint polygon, at most ``spacing`` (m) apart."""
+    pts = np.asarray(footprint, dtype=np.float64)
+    out = []
+    for a, b in zip(pts, np.roll(pts, -1, axis=0), strict=True):
+        n = max(1, math.ceil(float(np.hypot(*(b - a))) / spacing))
+        s = np.arange(n)[:, None] / n
+        out.append(a + s * (b - a))
+    return np.concatenate(out)
+
+
+class DwaPlanner:
+    """Stateful local planner (escape and oscillation flags, xy-goal latch), like ROS's."""
+
+    def __init__(self, config: DwaConfig | None = None) -> None:
+        self.config = config or DwaConfig()
+        self._fine: F64Array | None = None
+        self._fine_res = 0.0
+        self._coarse_step = 0.1
+        self._coarse = _outline(self.config.footprint, self._coarse_step)
+        self.r_circ = _circ(self.config.footprint)
+        self.r_ins = _ins(self.config.footprint)
+        self.inflation_radius = 0.55
+        self.cost_scaling_factor = 10.0
+        """Inflation parameters used to cost footprint points (set by the Navigator)."""
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the per-goal state (call on a new goal)."""
+        self.xy_latched = False
+        self.rotating_to_goal = False
+        self.escaping = False
+        self.escape_pose = (0.0, 0.0, 0.0)
+        self.prev_xy = (0.0, 0.0)
+        self.rotating_left = self.rotating_right = False
+        self.stuck_left = self.stuck_right = False
+
+    # -- trajectory evaluation ----------------------------------------------------------
+    def _evaluate(self, pose: Pose2D, vs: F64Array, ws: F64Array, cm: Costmap,
+                  path_cells: IntArray, remaining: F64Array) -> _Rollouts:
+        """Roll out and score every (v, w) candidate; cost < 0 = invalid."""
+        cfg = self.config
+        res = cm.resolution
+        if self._fine is None or self._fine_res != res:
+            self._fine = _outline(cfg.footprint, res)
+            self._fine_res = res
+        fine_outline = self._fine
+        n = np.maximum((np.maximum(np.abs(vs) * cfg.sim_time / cfg.sim_granularity,
+                                   np.abs(ws) / cfg.angular_sim_granularity) + 0.5
+                        ).astype(np.intp), 1)
+        kmax = int(n.max())
+        k = np.minimum(np.arange(kmax)[None, :], (n - 1)[:, None])
+        t = k * (cfg.sim_time / n)[:, None]
+        v, w = vs[:, None], ws[:, None]
+        th = pose.theta + w * t
+        straight = np.abs(w) < 1e-9
+        w_safe = np.where(straight, 1.0, w)
+        xs = np.where(straight, pose.x + v * t * math.cos(pose.theta),
+                      pose.x + v / w_safe * (np.sin(th) - math.sin(pose.theta)))
+        ys = np.where(straight, pose.y + v * t * math.sin(pose.theta),
+                      pose.y - v / w_safe * (np.cos(th) - math.cos(pose.theta)))
+        ix = np.floor((xs - cm.origin_x) / res).astype(np.intp)
+        iy = np.floor((ys - cm.origin_y) / res).astype(np.intp)
+        inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
+        ixc = np.clip(ix, 0, cm.width - 1)
+        iyc = np.clip(iy, 0, cm.height - 1)
+        c = cm.data[iyc, ixc].astype(np.float64)
+        c[~inside] = NO_INFORMATION
+        hit = ~inside | (c >= INSCRIBED)
+        dist = (cm.distance[iyc, ixc].astype(np.float64) if cm.distance is not None
+                else np.zeros_like(c))
+        dist[~inside] = 0.0
+        # Footprint outline. Away from obstacles (centre farther than the circumscribed radius)
+        # it cannot hit anything and its highest cost is taken as the cost at the centre's
+        # obstacle distance minus the inscribed radius (exact for a wall along a side). Closer,
+        # the outline is sampled every ``_coarse_step`` m on the obstacle-distance field; where
+        # a sample comes within half a step (+ half a cell diagonal) of an obstacle, the outline
+        # is checked cell by cell (lethal or unknown = collision), as the original does.
+        occ = np.maximum(c, cost_of_distance(dist - self.r_ins, self.r_ins,
+                                             self.inflation_radius, self.cost_scaling_factor))
+        half_diag = 0.5 * math.sqrt(2.0) * res
+        band = ~hit & (dist < self.r_circ + half_diag)
+        if band.any() and cm.distance is not None:
+            bx, by, bt = xs[band], ys[band], th[band]
+            dmin = self._outline_min(cm.distance, cm, bx, by, bt, self._coarse).astype(np.float64)
+            occ[band] = np.maximum(occ[band], cost_of_distance(
+                dmin, self.r_ins, self.inflation_radius, self.cost_scaling_factor))
+            unsure = dmin <= 0.5 * self._coarse_step + half_diag
+            if unsure.any():
+                fine = self._outline_cells(cm, bx[unsure], by[unsure], bt[unsure], fine_outline)
+                sub = np.zeros(bx.shape, dtype=np.bool_)
+                sub[unsure] = np.any((fine == LETHAL) | (fine == NO_INFORMATION), axis=1)
+                hit[band] = sub
+                occ_b = occ[band]
+                occ_b[unsure] = np.maximum(occ_b[unsure], fine.max(axis=1))
+                occ[band] = occ_b
+        collided = hit.any(axis=1)
+        occ_cost = occ.max(axis=1)
+        last = n - 1
+        rows = np.arange(vs.size)
+        ex, ey = ix[rows, last], iy[rows, last]
+        pdist, gdist = self._distances(ex, ey, path_cells, remaining)
+        cost = cfg.pdist_scale * pdist + cfg.gdist_scale * gdist + cfg.occdist_scale * occ_cost
+        cost = np.where(collided, COLLISION, cost)
+        return _Rollouts(cost, xs[rows, last], ys[rows, last], th[rows, last], xs, ys, th)
+
+    @staticmethod
+    def _outline_points(cm: Costmap, x: F64Array, y: F64Array, th: F64Array, outline: F64Array
+                        ) -> tuple[IntArray, IntArray, npt.NDArray[np.bool_]]:
+        cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        ox, oy = outline[None, :, 0], outline[None, :, 1]
+        jx = np.floor((x[:, None] + cs * ox - sn * oy - cm.origin_x) / cm.resolution
+                      ).astype(np.intp)
+        jy = np.floor((y[:, None] + sn * ox + cs * oy - cm.origin_y) / cm.resolution
+                      ).astype(np.intp)
+        ok = (jx >= 0) & (jx < cm.width) & (jy >= 0) & (jy < cm.height)
+        return np.clip(jx, 0, cm.width - 1), np.clip(jy, 0, cm.height - 1), ok
+
+    def _outline_min(self, field: npt.NDArray[np.float32], cm: Costmap, x: F64Array,
+                     y: F64Array, th: F64Array, outline: F64Array) -> npt.NDArray[np.float32]:
+        """Smallest ``field`` value under the outline points of each pose (0 off the grid)."""
+        jx, jy, ok = self._outline_points(cm, x, y, th, outline)
+        out: npt.NDArray[np.float32] = np.where(ok, field[jy, jx], np.float32(0.0)).min(axis=1)
+        return out
+
+    def _outline_cells(self, cm: Costmap, x: F64Array, y: F64Array, th: F64Array,
+                       outline: F64Array) -> F64Array:
+        """Costs (poses, points) under the outline (255 off the grid)."""
+        jx, jy, ok = self._outline_points(cm, x, y, th, outline)
+        return np.where(ok, cm.data[jy, jx], NO_INFORMATION).astype(np.float64)
+
+    @staticmethod
+    def _distances(ex: IntArray, ey: IntArray, path_cells: IntArray, remaining: F64Array
+                   ) -> tuple[F64Array, F64Array]:
+        """(path_dist, goal_dist) in cells of window cells (ex, ey).
+
+        path_dist = 4-connected distance to the nearest path cell; goal_dist = path_dist plus
+        the 4-connected length of the path from that nearest path cell to the local goal (the
+        one nearest the goal on ties). The original computes both by breadth-first search
+        through the window's free cells; going via the (obstacle-free) global path gives the
+        same values near the path without a search, and never measures through a wall.
+        """
+        md = (np.abs(ex[:, None] - path_cells[None, :, 0])
+              + np.abs(ey[:, None] - path_cells[None, :, 1])).astype(np.float64)
+        pd = md.min(axis=1)
+        rem = np.where(md <= pd[:, None], remaining[None, :], np.inf).min(axis=1)
+        return pd, pd + rem
+
+    # -- path handling ------------------------------------------------------------------
+    def local_path(self, pose: Pose2D, path: F64Array) -> F64Array:
+        """The part of ``path`` (N, 2, m) base_local_planner would use: pruned behind the
+        robot, then the points from the first one within half the window while they stay
+        within half the window of the robot."""
+        if path.shape[0] == 0:
+            return path
+        d2 = (path[:, 0] - pose.x) ** 2 + (path[:, 1] - pose.y) ** 2
+        close = np.nonzero(d2 < self.config.prune_distance ** 2)[0]
+        start = int(close[0]) if close.size else 0
+        thr = (self.config.window_size / 2.0) ** 2
+        within = d2[start:] <= thr
+        if not within.any():
+            return path[:0]
+        i0 = int(np.argmax(within))
+        out_after = np.nonzero(~within[i0:])[0]
+        i1 = i0 + (int(out_after[0]) if out_after.size else within.size - i0)
+        return path[start + i0:start + i1]
+
+    @staticmethod
+    def _path_cells(pts: F64Array, cm: Costmap) -> tuple[IntArray, F64Array]:
+        """Ordered window cells (P, 2) (ix, iy) along the polyline (densified to res / 2) and
+        the 4-connected path length (cells) from each to the last one (the local goal)."""
+        if pts.shape[0] > 1:
+            seg = np.hypot(*np.diff(pts, axis=0).T)
+            s = np.concatenate([[0.0], np.cumsum(seg)])
+            q = np.append(np.arange(0.0, s[-1], cm.resolution / 2.0), s[-1])
+            pts = np.column_stack([np.interp(q, s, pts[:, 0]), np.interp(q, s, pts[:, 1])])
+        ix, iy = cm.world_to_cell(pts[:, 0], pts[:, 1])
+        ok = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
+        cells = np.column_stack([ix[ok], iy[ok]])
+        if cells.shape[0] > 1:
+            new = np.ones(cells.shape[0], dtype=np.bool_)
+            new[1:] = np.any(cells[1:] != cells[:-1], axis=1)
+            cells = cells[new]
+        steps = np.abs(np.diff(cells, axis=0)).sum(axis=1).astype(np.float64)
+        remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]]) if steps.size \
+            else np.zeros(cells.shape[0])
+        return cells, remaining
+
+    # -- the planner --------------------------------------------------------------------
+    def _window(self, v: float, w: float, d_goal: float) -> tuple[float, float, float, float]:
+        cfg = self.config
+        dt = 1.0 / cfg.controller_frequency
+        v_max = max(min(cfg.max_vel_x, d_goal / cfg.sim_time, v + cfg.acc_lim_x * dt),
+                    cfg.min_vel_x)
+        v_min = max(cfg.min_vel_x, v - cfg.acc_lim_x * dt)
+        w_max = min(cfg.max_vel_theta, w + cfg.acc_lim_theta * dt)
+        w_min = max(cfg.min_vel_theta, w - cfg.acc_lim_theta * dt)
+        return v_min, v_max, w_min, w_max
+
+    def check(self, pose: Pose2D, v: float, w: float, path: F64Array, costmap: Costmap) -> bool:
+        """Whether constant (v, w) from ``pose`` is collision-free over ``sim_time``."""
+        cm = costmap.window(pose.x, pose.y, self.config.window_size)
+        cells = np.zeros((1, 2), dtype=np.intp)
+        r = self._evaluate(pose, np.array([v]), np.array([w]), cm, cells, np.zeros(1))
+        return bool(r.cost[0] >= 0.0)
+
+    def compute(self, pose: Pose2D, v: float, w: float, path: F64Array, costmap: Costmap,
+                goal_theta: float | None = None) -> tuple[Twist2D, bool, DwaDebug]:
+        """One control tick: (command, valid, debug). ``path`` (N, 2) world frame (m), its last
+        point is the final goal; ``goal_theta`` (rad) the goal heading (None = any)."""
+        cfg = self.config
+        dbg = DwaDebug()
+        if path.shape[0] == 0:
+            dbg.state, dbg.reason = "no_path", "empty path"
+            return Twist2D(), False, dbg
+        cm = costmap.window(pose.x, pose.y, cfg.window_size)
+        gx, gy = float(path[-1, 0]), float(path[-1, 1])
+        dt = 1.0 / cfg.controller_frequency
+        if self.xy_latched or math.hypot(gx - pose.x, gy - pose.y) <= cfg.xy_goal_tolerance:
+            if cfg.latch_xy_goal_tolerance:
+                self.xy_latched = True
+            dyaw = 0.0 if goal_theta is None else wrap_angle(goal_theta - pose.theta)
+            if abs(dyaw) <= cfg.yaw_goal_tolerance:
+                self.rotating_to_goal = False
+                self.xy_latched = False
+                dbg.state = "reached"
+                return Twist2D(), True, dbg
+            stopped = (abs(v) <= cfg.trans_stopped_velocity
+                       and abs(w) <= cfg.rot_stopped_velocity)
+            if not self.rotating_to_goal and not stopped:
+                v_stop = math.copysign(max(0.0, abs(v) - cfg.acc_lim_x * dt), v)
+                w_stop = math.copysign(max(0.0, abs(w) - cfg.acc_lim_theta * dt), w)
+                dbg.state = "stopping"
+                if self.check(pose, v_stop, w_stop, path, cm):
+                    return Twist2D(v_stop, w_stop), True, dbg
+                dbg.reason = "cannot stop safely"
+                return Twist2D(), False, dbg
+            self.rotating_to_goal = True
+            dbg.state = "rotating_to_goal"
+            wt = self._rotate_to_goal(dyaw, w)
+            if self.check(pose, 0.0, wt, path, cm):
+                return Twist2D(0.0, wt), True, dbg
+            dbg.reason = "rotation in place collides"
+            return Twist2D(), False, dbg
+
+        local = self.local_path(pose, path)
+        if local.shape[0] == 0:
+            dbg.state, dbg.reason = "no_path", "no path point inside the local window"
+            return Twist2D(), False, dbg
+        cells, remaining = self._path_cells(local, cm)
+        if cells.shape[0] == 0:
+            dbg.state, dbg.reason = "no_path", "no path point inside the local window"
+            return Twist2D(), False, dbg
+        lg = local[-1]
+        dbg.local_goal = (float(lg[0]), float(lg[1]))
+        d_goal = math.hypot(float(lg[0]) - pose.x, float(lg[1]) - pose.y)
+        v_min, v_max, w_min, w_max = self._window(v, w, d_goal)
+        dbg.window = (v_min, v_max, w_min, w_max)
+        nv, nw = cfg.vx_samples, cfg.vtheta_samples
+        dv, dw = (v_max - v_min) / (nv - 1), (w_max - w_min) / (nw - 1)
+        # Forward candidates in the original loop order: per speed, w = 0 then min .. max - dw.
+        fv: F64Array
+        fw: F64Array
+        if self.escaping:
+            fv, fw = np.empty(0), np.empty(0)
+        else:
+            sp = v_min + dv * np.arange(nv)
+            turns = np.concatenate([[0.0], w_min + dw * np.arange(nw - 1)])
+            fv, fw = np.repeat(sp, nw), np.tile(turns, nv)
+        raw = w_min + dw * np.arange(nw)
+        rw = np.where(raw > 0.0, np.maximum(raw, cfg.min_in_place_vel_theta),
+                      np.minimum(raw, -cfg.min_in_place_vel_theta))
+        vs = np.concatenate([fv, np.zeros(nw), [cfg.escape_vel]])
+        ws = np.concatenate([fw, rw, [0.0]])
+        r = self._evaluate(pose, vs, ws, cm, cells, remaining)
+        nf = fv.size
+        dbg.n_candidates = int(vs.size)
+        dbg.n_valid = int(np.count_nonzero(r.cost[:-1] >= 0.0))
+
+        best = -1
+        fc = r.cost[:nf]
+        if nf and (fc >= 0.0).any():
+            fc_valid = np.where(fc >= 0.0, fc, np.inf)
+            best = int(np.argmin(fc_valid))
+        # Rotations (original rule): a rotation may replace a forward best if its cost is not
+        # higher; after that, any later rotation whose look-ahead point is nearer the goal.
+        rc = r.cost[nf:nf + nw]
+        lx = r.x_end[nf:nf + nw] + cfg.heading_lookahead * np.cos(r.th_end[nf:nf + nw])
+        ly = r.y_end[nf:nf + nw] + cfg.heading_lookahead * np.sin(r.th_end[nf:nf + nw])
+        lix, liy = cm.world_to_cell(lx, ly)
+        l_in = (lix >= 0) & (lix < cm.width) & (liy >= 0) & (liy < cm.height)
+        ahead = self._distances(lix, liy, cells, remaining)[1]
+        allowed = ((raw < 0.0) & (not self.stuck_left)) | ((raw > 0.0) & (not self.stuck_right))
+        elig = (rc >= 0.0) & l_in & allowed
+        best_cost = float(r.cost[best]) if best >= 0 else -1.0
+        first_ok = elig & ((rc <= best_cost) | (best < 0))
+        if first_ok.any():
+            j0 = int(np.argmax(first_ok))
+            cand = np.where(elig & (np.arange(nw) >= j0), ahead, np.inf)
+            best = nf + int(np.argmin(cand))
+
+        x, y = pose.x, pose.y
+        if best >= 0:
+            bv, bw = float(vs[best]), float(ws[best])
+            if not bv > 0.0:
+                if bw < 0.0:
+                    if self.rotating_right:
+                        self.stuck_right = True
+                    self.rotating_right = True
+                elif bw > 0.0:
+                    if self.rotating_left:
+                        self.stuck_left = True
+                    self.rotating_left = True
+                self.prev_xy = (x, y)
+            self._reset_flags(pose)
+            dbg.state = "moving"
+            dbg.best_cost = float(r.cost[best])
+            dbg.best_trajectory = np.column_stack([r.xs[best], r.ys[best], r.ths[best]])
+            return Twist2D(bv, bw), True, dbg
+
+        # Nothing valid: back up slowly, even if the footprint hits something (as the original).
+        e = vs.size - 1
+        ecost = float(r.cost[e])
+        if not self.escaping and ecost > UNREACHABLE:
+            self.escape_pose = (x, y, pose.theta)
+            self.escaping = True
+        self._reset_flags(pose)
+        if ecost == COLLISION:
+            ecost = 1.0
+        dbg.best_cost = ecost
+        if ecost < 0.0:
+            dbg.state, dbg.reason = "no_valid", "no valid trajectory"
+            return Twist2D(), False, dbg
+        dbg.state = "escape"
+        dbg.best_trajectory = np.column_stack([r.xs[e], r.ys[e], r.ths[e]])
+        return Twist2D(float(vs[e]), 0.0), True, dbg
+
+    def _reset_flags(self, pose: Pose2D) -> None:
+        cfg = self.config
+        if math.hypot(pose.x - self.prev_xy[0], pose.y - self.prev_xy[1]) \
+                > cfg.oscillation_reset_dist:
+            self.rotating_left = self.rotating_right = False
+            self.stuck_left = self.stuck_right = False
+        ex, ey, eth = self.escape_pose
+        if (math.hypot(pose.x - ex, pose.y - ey) > cfg.escape_reset_dist
+                or abs(wrap_angle(pose.theta - eth)) > cfg.escape_reset_theta):
+            self.escaping = False
+
+    def _rotate_to_goal(self, dyaw: float, w: float) -> float:
+        """TrajectoryPlannerROS::rotateToGoal: turn rate (rad/s) towards a heading error."""
+        cfg = self.config
+        dt = 1.0 / cfg.controller_frequency
+        lo, hi, mn = cfg.min_vel_theta, cfg.max_vel_theta, cfg.min_in_place_vel_theta
+
+        def clamp_in_place(x: float) -> float:
+            return min(hi, max(mn, x)) if x > 0.0 else max(lo, min(-mn, x))
+
+        wt = clamp_in_place(dyaw)
+        max_acc = abs(w) + cfg.acc_lim_theta * dt
+        min_acc = abs(w) - cfg.acc_lim_theta * dt
+        wt = math.copysign(min(max(abs(wt), min_acc), max_acc), wt)
+        wt = math.copysign(min(math.sqrt(2.0 * cfg.acc_lim_theta * abs(dyaw)), abs(wt)), wt)
+        return clamp_in_place(wt)

@@ -1,0 +1,252 @@
+"""navfn-like global planner: a cost-to-go field from the goal, path extraction from any start.
+
+The potential is computed once per goal with ``skimage.graph.MCP_Geometric`` (Dijkstra on the
+8-connected grid, edge cost = mean cell cost x step length) from the goal cell; a path from any
+start is then a cheap traceback, so callers may re-extract it every control tick.
+
+Traversal cost per cell as in navfn: ``neutral_cost + cost_factor * c`` for costmap cost
+``c < 253``, normalised by ``neutral_cost`` (so free space costs 1 per cell); inscribed (253),
+lethal (254) and unknown (255, unless ``allow_unknown``) cells are impassable.
+
+Planning runs on a grid of ``plan_resolution`` (default 0.05 m): the 0.025 m costmap is
+max-pooled (conservative) 2 x 2, because Dijkstra over the full 0.025 m grid of an 11 x 13.5 m
+arena costs ~55 ms on this machine against ~12 ms at 0.05 m.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel, ConfigDict, Field
+from skimage.graph import MCP_Geometric
+
+from ocu_server.nav.costmap import INSCRIBED, LETHAL, NO_INFORMATION, Costmap
+
+F64Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+
+class GlobalPlannerConfig(BaseModel):
+    """navfn-like parameters."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    plan_resolution: float | None = Field(
+        0.05, gt=0.0, le=1.0, description="planning grid cell (m); None = costmap resolution")
+    neutral_cost: float = Field(50.0, gt=0.0, description="navfn COST_NEUTRAL")
+    cost_factor: float = Field(0.8, ge=0.0, description="navfn COST_FACTOR")
+    allow_unknown: bool = Field(False, description="unknown cells passable (at the max cost)")
+    goal_tolerance: float = Field(
+        0.0, ge=0.0, le=2.0, description="m; a goal in an obstacle moves to the nearest free "
+        "cell within this distance (navfn default_tolerance)")
+    start_escape_radius: float = Field(
+        0.5, ge=0.0, le=2.0, description="m; a start inside the inscribed zone (not lethal) "
+        "joins the path at the nearest reachable cell within this distance")
+    shortcut: bool = Field(True, description="straighten the grid path (cost-constrained)")
+    shortcut_lookahead: int = Field(
+        200, ge=2, le=2000, description="planning cells a straight shortcut may span")
+    reuse_after: int = Field(
+        40, ge=0, description="re-extraction re-shortcuts this many cells past the junction "
+        "with the previous path before re-using it")
+
+
+class GlobalPlanner:
+    """Potential-field planner on a :class:`Costmap` (world frame, m)."""
+
+    def __init__(self, costmap: Costmap, config: GlobalPlannerConfig | None = None) -> None:
+        self.config = config or GlobalPlannerConfig()
+        self.costmap = costmap
+        cfg = self.config
+        res = cfg.plan_resolution or costmap.resolution
+        f = max(1, round(res / costmap.resolution))
+        self.factor = f
+        self.resolution = costmap.resolution * f
+        data = costmap.data
+        if f > 1:
+            h, w = math.ceil(costmap.height / f), math.ceil(costmap.width / f)
+            pad = np.full((h * f, w * f), NO_INFORMATION, dtype=np.uint8)
+            pad[:costmap.height, :costmap.width] = data
+            # Max-pool, but let "unknown" lose against known costs only where a cell is mixed
+            # with free space it would otherwise block: 255 counts as worst, like lethal.
+            data = pad.reshape(h, f, w, f).max(axis=(1, 3))
+        self.grid = data
+        self.origin_x, self.origin_y = costmap.origin_x, costmap.origin_y
+        c = data.astype(np.float64)
+        trav = 1.0 + cfg.cost_factor * c / cfg.neutral_cost
+        blocked = data >= INSCRIBED
+        if cfg.allow_unknown:
+            blocked &= data != NO_INFORMATION
+            trav[data == NO_INFORMATION] = 1.0 + cfg.cost_factor * 252.0 / cfg.neutral_cost
+        trav[blocked] = np.inf
+        self.traversal = trav
+        self._mcp: MCP_Geometric | None = None
+        self._potential: F64Array | None = None
+        self._cache: tuple[F64Array, IntArray, IntArray] | None = None
+        self.goal: tuple[float, float] | None = None
+        self._goal_cell: tuple[int, int] | None = None
+        self.reason = "no goal"
+
+    # -- coordinates --------------------------------------------------------------------
+    def _cell(self, x: float, y: float) -> tuple[int, int]:
+        """(row, col) of a world point (m) on the planning grid."""
+        return (math.floor((y - self.origin_y) / self.resolution),
+                math.floor((x - self.origin_x) / self.resolution))
+
+    def _inside(self, rc: tuple[int, int]) -> bool:
+        h, w = self.grid.shape
+        return bool(0 <= rc[0] < h and 0 <= rc[1] < w)
+
+    def _nearest(self, rc: tuple[int, int], mask: npt.NDArray[np.bool_], radius: float
+                 ) -> tuple[int, int] | None:
+        """Nearest cell of ``mask`` within ``radius`` (m) of ``rc``, or None."""
+        k = math.ceil(radius / self.resolution)
+        r0, c0 = max(rc[0] - k, 0), max(rc[1] - k, 0)
+        sub = mask[r0:rc[0] + k + 1, c0:rc[1] + k + 1]
+        if k == 0 or not sub.any():
+            return None
+        rr, cc = np.nonzero(sub)
+        d2 = (rr + r0 - rc[0]) ** 2 + (cc + c0 - rc[1]) ** 2
+        i = int(np.argmin(d2))
+        if d2[i] * self.resolution ** 2 > radius ** 2 + 1e-12:
+            return None
+        return int(rr[i] + r0), int(cc[i] + c0)
+
+    # -- planning -----------------------------------------------------------------------
+    def set_goal(self, x: float, y: float) -> bool:
+        """Compute the cost-to-go field to goal (x, y) (m). False (see :attr:`reason`) if the
+        goal is off the map or in an obstacle."""
+        self._mcp, self._potential, self.goal, self._goal_cell = None, None, None, None
+        self._cache = None
+        rc = self._cell(x, y)
+        if not self._inside(rc):
+            self.reason = "goal outside the map"
+            return False
+        if not np.isfinite(self.traversal[rc]):
+            alt = self._nearest(rc, np.isfinite(self.traversal), self.config.goal_tolerance)
+            if alt is None:
+                self.reason = ("goal in an obstacle" if self.grid[rc] >= INSCRIBED
+                               and self.grid[rc] != NO_INFORMATION else "goal in unknown space")
+                return False
+            rc = alt
+        mcp = MCP_Geometric(self.traversal, fully_connected=True)
+        cum, _ = mcp.find_costs([rc])
+        self._mcp, self._potential = mcp, np.asarray(cum, dtype=np.float64)
+        self.goal, self._goal_cell = (x, y), rc
+        self.reason = "ok"
+        return True
+
+    @property
+    def potential(self) -> F64Array | None:
+        """Cost-to-go (planning-grid cells of free-space cost) per cell; inf = unreachable."""
+        return self._potential
+
+    def reachable(self, x: float, y: float) -> bool:
+        """Whether a path exists from (x, y) (m) to the current goal."""
+        return bool(self._start_cell(x, y) is not None)
+
+    def _start_cell(self, x: float, y: float) -> tuple[int, int] | None:
+        if self._potential is None:
+            self.reason = "no goal"
+            return None
+        rc = self._cell(x, y)
+        if not self._inside(rc):
+            self.reason = "start outside the map"
+            return None
+        if np.isfinite(self._potential[rc]):
+            return rc
+        if self.grid[rc] == LETHAL:
+            self.reason = "start in an obstacle"
+            return None
+        alt = self._nearest(rc, np.isfinite(self._potential), self.config.start_escape_radius)
+        if alt is None:
+            self.reason = "no path from the start to the goal"
+        return alt
+
+    def plan(self, x: float, y: float) -> F64Array | None:
+        """Path (N, 2) world frame (m) from (x, y) to the goal, or None (see :attr:`reason`)."""
+        rc = self._start_cell(x, y)
+        if rc is None or self._mcp is None or self.goal is None:
+            return None
+        cells = np.asarray(self._mcp.traceback(rc), dtype=np.intp)[::-1]  # start -> goal
+        pts = np.empty((cells.shape[0] + 2, 2))
+        pts[1:-1, 0] = self.origin_x + (cells[:, 1] + 0.5) * self.resolution
+        pts[1:-1, 1] = self.origin_y + (cells[:, 0] + 0.5) * self.resolution
+        pts[0] = (x, y)
+        pts[-1] = self.goal
+        self.reason = "ok"
+        if not self.config.shortcut:
+            return pts
+        codes = cells[:, 0] * self.grid.shape[1] + cells[:, 1]
+        pts, codes, anchors = self._incremental(pts, codes)
+        self._cache = (pts, codes, anchors)
+        poly = pts[anchors]
+        seg_len = np.hypot(*np.diff(poly, axis=0).T)
+        s = np.concatenate([[0.0], np.cumsum(seg_len)])
+        q = np.append(np.arange(0.0, s[-1], self.resolution), s[-1])
+        return np.column_stack([np.interp(q, s, poly[:, 0]), np.interp(q, s, poly[:, 1])])
+
+    def _incremental(self, pts: F64Array, codes: IntArray
+                     ) -> tuple[F64Array, IntArray, IntArray]:
+        """(points, cell codes, shortcut anchors) of a new traceback, re-using the previous
+        plan beyond the point where the new traceback joins it (tracebacks towards one goal
+        coincide once they meet), so re-extracting every tick stays cheap."""
+        if self._cache is not None and codes.size:
+            old_pts, old_codes, old_anchors = self._cache
+            joined = np.isin(codes, old_codes)
+            if joined.any():
+                k_new = int(np.argmax(joined))
+                k_old = int(np.nonzero(old_codes == codes[k_new])[0][0])
+                # re-shortcut up to the second old anchor at least ``reuse_after`` cells past
+                # the junction: nearer ones were chosen from the old start
+                a_pos = min(int(np.searchsorted(old_anchors, k_old + 1
+                                                + self.config.reuse_after)) + 1,
+                            old_anchors.size - 1)
+                a = int(old_anchors[a_pos])
+                prefix = np.vstack([pts[:k_new + 1], old_pts[k_old + 1:a + 1]])
+                head = self._shortcut_anchors(prefix)
+                tail = old_anchors[a_pos + 1:] + (prefix.shape[0] - (a + 1))
+                full = np.vstack([prefix, old_pts[a + 1:]])
+                full_codes = np.concatenate([codes[:k_new], old_codes[k_old:]])
+                return full, full_codes, np.concatenate([head, tail]).astype(np.intp)
+        return pts, codes, self._shortcut_anchors(pts)
+
+    def _shortcut_anchors(self, pts: F64Array) -> IntArray:
+        """Remove the 8-connected grid's zig-zags: greedily replace runs of path points by a
+        straight segment whose highest cost does not exceed the highest cost of the run it
+        replaces (so the path never moves closer to obstacles than the Dijkstra path).
+        Returns the indices of the kept points (first and last included). Hand-written: no
+        library string-pulls a path under a cost constraint; each anchor tests all its
+        look-ahead segments at once."""
+        n = pts.shape[0]
+        if n <= 2:
+            return np.arange(n, dtype=np.intp)
+        cm = self.costmap
+        pc = cm.cost_at(pts[:, 0], pts[:, 1]).astype(np.float64)
+        if pc[0] >= INSCRIBED:  # a start in the inscribed zone
+            pc[0] = pc[1]
+        look = self.config.shortcut_lookahead
+        # Candidate run ends: every point up to 20 ahead, then every 4th (greedy takes the
+        # farthest admissible one).
+        offsets = np.unique(np.concatenate([np.arange(1, min(20, look) + 1),
+                                            np.arange(24, look + 1, 4)]))
+        spacing = 0.7 * cm.resolution
+        anchors = [0]
+        i = 0
+        while i < n - 1:
+            js = np.unique(np.minimum(i + offsets, n - 1))
+            longest = float(np.max(np.hypot(pts[js, 0] - pts[i, 0], pts[js, 1] - pts[i, 1])))
+            t = np.linspace(0.0, 1.0, max(2, math.ceil(longest / spacing) + 1))
+            sx = pts[i, 0] + t[None, :] * (pts[js, 0] - pts[i, 0])[:, None]
+            sy = pts[i, 1] + t[None, :] * (pts[js, 1] - pts[i, 1])[:, None]
+            seg = cm.cost_at(sx, sy).astype(np.float64)
+            seg[:, 0] = pc[i]
+            seg_max = seg.max(axis=1)
+            run_max = np.maximum.accumulate(pc[i:js[-1] + 1])[js - i]
+            ok = (seg_max <= run_max) & (seg_max < INSCRIBED)
+            ok[0] = True
+            j = int(js[np.nonzero(ok)[0][-1]])
+            anchors.append(j)
+            i = j
+        return np.asarray(anchors, dtype=np.intp)

@@ -1,0 +1,1 @@
+"""Simulated operators that drive a Trial through the same command interface as a browser."""

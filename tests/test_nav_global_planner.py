@@ -1,0 +1,96 @@
+"""navfn-like global planner: paths around walls, no path when walled off / in an obstacle."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from nav_testlib import box_map
+
+from ocu_server.nav.costmap import INSCRIBED, StaticCostmap
+from ocu_server.nav.global_planner import GlobalPlanner, GlobalPlannerConfig
+
+
+def _length(p: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(p, axis=0).T).sum())
+
+
+def test_path_goes_around_a_wall() -> None:
+    # 6 x 4 m room, wall at x = 3 from y = 0 up to y = 3 (gap 3.0..3.9 at the top)
+    m = box_map(6.0, 4.0, [(2.95, 0.0, 3.05, 3.0)])
+    cm = StaticCostmap.from_map(m)
+    gp = GlobalPlanner(cm)
+    assert gp.set_goal(5.0, 1.0)
+    path = gp.plan(1.0, 1.0)
+    assert path is not None
+    assert path[0] == pytest.approx([1.0, 1.0]) and path[-1] == pytest.approx([5.0, 1.0])
+    # never through inscribed/lethal cells, and it must climb to the gap above the wall
+    assert np.all(cm.cost_at(path[1:-1, 0], path[1:-1, 1]) < INSCRIBED)
+    assert path[:, 1].max() > 3.0 + 0.21
+    assert _length(path) > 2.0 * math.hypot(2.0, 2.2)
+    # consecutive points are close (a polyline at about the planning resolution)
+    assert np.hypot(*np.diff(path, axis=0).T).max() <= 0.05 + 1e-9
+    # the potential is a cost-to-go: larger from farther away
+    assert gp.potential is not None
+    r0, c0 = gp._cell(1.0, 1.0)
+    r1, c1 = gp._cell(4.5, 1.0)
+    assert gp.potential[r0, c0] > gp.potential[r1, c1] > 0.0
+
+
+def test_free_space_path_is_straight() -> None:
+    m = box_map(8.0, 6.0, [])
+    gp = GlobalPlanner(StaticCostmap.from_map(m))
+    assert gp.set_goal(6.5, 4.0)
+    path = gp.plan(1.5, 2.0)
+    assert path is not None
+    # the 8-connected grid's diagonal-then-straight zig-zag is shortcut away
+    assert _length(path) == pytest.approx(math.hypot(5.0, 2.0), rel=0.01)
+    u = (path[-1] - path[0]) / np.linalg.norm(path[-1] - path[0])
+    d = (path[:, 0] - path[0, 0]) * u[1] - (path[:, 1] - path[0, 1]) * u[0]
+    assert np.abs(d).max() < 0.05
+
+
+def test_unreachable_goal_and_goal_in_obstacle() -> None:
+    # goal inside a closed box
+    m = box_map(6.0, 4.0, [(3.5, 1.0, 5.5, 1.1), (3.5, 3.0, 5.5, 3.1),
+                           (3.5, 1.0, 3.6, 3.1), (5.4, 1.0, 5.5, 3.1)])
+    gp = GlobalPlanner(StaticCostmap.from_map(m))
+    assert gp.set_goal(4.5, 2.0)  # the goal cell itself is free
+    assert gp.plan(1.0, 2.0) is None
+    assert "no path" in gp.reason
+    assert not gp.reachable(1.0, 2.0) and gp.reachable(4.4, 2.1)
+    assert not gp.set_goal(3.55, 2.0)
+    assert gp.reason == "goal in an obstacle"
+    assert not gp.set_goal(3.55 - 0.15, 2.0)  # inscribed zone counts as an obstacle (navfn)
+    assert not gp.set_goal(10.0, 2.0) and gp.reason == "goal outside the map"
+    # navfn-like tolerance moves the goal to the nearest free cell
+    tol = GlobalPlanner(StaticCostmap.from_map(m), GlobalPlannerConfig(goal_tolerance=0.5))
+    assert tol.set_goal(3.3, 2.0)
+    assert tol.plan(1.0, 2.0) is not None
+
+
+def test_start_in_inscribed_zone_and_in_obstacle() -> None:
+    m = box_map(6.0, 4.0, [])
+    gp = GlobalPlanner(StaticCostmap.from_map(m))
+    assert gp.set_goal(3.0, 2.0)
+    near_wall = gp.plan(0.25, 2.0)  # 0.15 m from the wall face: inscribed, not lethal
+    assert near_wall is not None and near_wall[0] == pytest.approx([0.25, 2.0])
+    assert gp.plan(0.05, 2.0) is None and gp.reason == "start in an obstacle"
+
+
+def test_incremental_extraction_matches_a_fresh_one() -> None:
+    m = box_map(8.0, 6.0, [(2.0, 0.0, 2.1, 4.0), (4.5, 2.0, 4.6, 6.0)])
+    cm = StaticCostmap.from_map(m)
+    gp = GlobalPlanner(cm)
+    fresh = GlobalPlanner(cm)
+    assert gp.set_goal(7.0, 1.0) and fresh.set_goal(7.0, 1.0)
+    p0 = gp.plan(1.0, 1.0)
+    assert p0 is not None
+    for i in range(5, 120, 10):
+        x, y = p0[min(i, len(p0) - 1)] + np.array([0.02, -0.03])
+        a, b = gp.plan(float(x), float(y)), fresh.plan(float(x), float(y))
+        fresh._cache = None
+        assert a is not None and b is not None
+        assert _length(a) == pytest.approx(_length(b), rel=0.02, abs=0.05)
+        assert a[-1] == pytest.approx([7.0, 1.0])

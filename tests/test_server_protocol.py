@@ -1,0 +1,177 @@
+"""Protocol v1 units: message validation, encoding, origin check, rate limiter (no server)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from ocu_server.api.encode import event_messages, jsonable, path_msg, scan_msg
+from ocu_server.api.protocol import (
+    CLIENT_TYPES,
+    SERVER_MESSAGE,
+    GoalCommand,
+    LoaChangedMessage,
+    ProtocolError,
+    TeleopCommand,
+    parse_client_message,
+)
+from ocu_server.api.settings import ServerSettings
+from ocu_server.api.timing import RingStats, TokenBucket
+from ocu_server.api.ws import origin_allowed
+from ocu_server.geometry import Pose2D
+from ocu_server.trial.types import Event, ScanSnapshot
+
+
+def _code(text: str) -> str:
+    with pytest.raises(ProtocolError) as info:
+        parse_client_message(text)
+    return info.value.code
+
+
+def test_server_protocol_valid_messages_parse() -> None:
+    m = parse_client_message('{"type": "teleop", "v": 0.2, "w": -0.1, "seq": 7}')
+    assert isinstance(m, TeleopCommand)
+    assert (m.v, m.w, m.seq) == (0.2, -0.1, 7)
+    g = parse_client_message('{"type": "goal", "x": 1, "y": 2}')
+    assert isinstance(g, GoalCommand)
+    assert g.theta == 0.0
+    for text in ('{"type": "loa", "loa": "stop"}', '{"type": "ping", "client_time": 1.5}',
+                 '{"type": "take_over"}', '{"type": "cancel_goal"}',
+                 '{"type": "task_answer", "answer": {"id": 3, "answer": "same"}}'):
+        assert parse_client_message(text).type in CLIENT_TYPES
+
+
+@pytest.mark.parametrize(("text", "code"), [
+    ("{not json", "bad_json"),
+    ("[1, 2, 3]", "bad_json"),
+    ('"teleop"', "bad_json"),
+    ('{"type": "fly", "v": 1}', "unknown_type"),
+    ('{"v": 1, "w": 0}', "invalid"),
+    ('{"type": 3}', "invalid"),
+    ('{"type": "teleop", "v": 0.1}', "invalid"),
+    ('{"type": "teleop", "v": "fast", "w": 0}', "invalid"),
+    ('{"type": "teleop", "v": 0.1, "w": 0, "extra": 1}', "invalid"),
+    ('{"type": "loa", "loa": "warp"}', "invalid"),
+    ('{"type": "teleop", "v": NaN, "w": 0}', "non_finite"),
+    ('{"type": "teleop", "v": Infinity, "w": 0}', "non_finite"),
+    ('{"type": "goal", "x": -Infinity, "y": 0}', "non_finite"),
+    ('{"type": "teleop", "v": 1e999, "w": 0}', "non_finite"),
+    ('{"type": "teleop", "v": 0, "w": 0, "seq": -1}', "invalid"),
+    ('{"type": "task_answer", "answer": ' + "[" * 100 + "]" * 100 + "}", "invalid"),
+])
+def test_server_protocol_bad_input_codes(text: str, code: str) -> None:
+    assert _code(text) == code
+
+
+def test_server_protocol_error_echoes_seq() -> None:
+    with pytest.raises(ProtocolError) as info:
+        parse_client_message('{"type": "teleop", "v": 0.1, "seq": 42}')
+    assert info.value.ref == 42
+    assert "w" in info.value.message
+
+
+def test_server_protocol_scan_decimation_and_quantisation() -> None:
+    n = 1081
+    inc = math.radians(0.25)
+    ranges = np.linspace(0.5, 10.0, n)
+    ranges[5] = np.inf
+    scan = ScanSnapshot(t=1.0, angle_min=-math.radians(135), angle_increment=inc,
+                        range_max=30.0, ranges=ranges, laser_pose=Pose2D(1.0, 2.0, 0.5))
+    m = scan_msg(scan, 271)
+    assert len(m.ranges) == 271  # 1081 = 270 * 4 + 1 beams: every fourth
+    assert m.angle_increment == pytest.approx(4 * inc)
+    last_angle = m.angle_min + (len(m.ranges) - 1) * m.angle_increment
+    assert last_angle == pytest.approx(math.radians(135), abs=1e-6)
+    assert m.ranges[0] == 50
+    assert m.ranges[-1] == 1000
+    assert m.ranges[1] == round(ranges[4] * 100)
+    full = scan_msg(scan, 4096)
+    assert len(full.ranges) == n
+    assert full.ranges[5] == 3000  # inf -> range_max, in cm
+
+
+def test_server_protocol_path_is_simplified_within_tolerance() -> None:
+    xs = np.linspace(0.0, 4.0, 161)
+    path = np.column_stack([xs, np.where(xs < 2.0, 0.0, xs - 2.0)])  # straight, then 45 deg
+    m = path_msg(path, 3)
+    assert m.version == 3
+    assert len(m.points) <= 4
+    assert m.points[0] == (0.0, 0.0)
+    assert m.points[-1] == (4.0, 2.0)
+    assert path_msg(None, 0).points == []
+
+
+def test_server_protocol_loa_event_becomes_change_and_alert() -> None:
+    ev = Event(t=12.5, type="loa_changed",
+               data={"initiator": "emics", "previous": "teleoperation", "new": "autonomy",
+                     "reason": "error large", "error_ema": np.float64(0.08),
+                     "rule_activations": [("r2", 1.0)]})
+    msgs = event_messages(ev)
+    change = msgs[0]
+    assert isinstance(change, LoaChangedMessage)
+    assert (change.initiator, change.previous, change.new) == ("emics", "teleoperation",
+                                                               "autonomy")
+    assert change.reasons is not None
+    assert change.reasons["error_ema"] == pytest.approx(0.08)
+    alert = msgs[1]
+    assert alert.type == "alert"
+    assert alert.speech == "autonomy"
+    for m in msgs:  # round trip through the server-message union
+        assert SERVER_MESSAGE.validate_json(m.model_dump_json()).type == m.type
+
+
+def test_server_protocol_other_events_are_generic() -> None:
+    msgs = event_messages(Event(t=1.0, type="region", data={"region": "noise1",
+                                                             "entered": True}))
+    assert msgs[0].type == "event"
+    dumped = json.loads(msgs[0].model_dump_json())
+    assert dumped["name"] == "region"
+    assert dumped["data"] == {"region": "noise1", "entered": True}
+    deadman = event_messages(Event(t=2.0, type="deadman", data={"reason": "x"}))
+    assert [m.type for m in deadman] == ["event", "alert"]
+
+
+def test_server_protocol_jsonable_handles_numpy_and_nan() -> None:
+    out = jsonable({"a": np.arange(3), "b": (np.float32(1.5), float("nan")), "c": Pose2D(1, 2)})
+    assert out == {"a": [0, 1, 2], "b": [1.5, None], "c": {"x": 1, "y": 2, "theta": 0.0}}
+    json.dumps(out, allow_nan=False)
+
+
+def test_server_protocol_origin_check() -> None:
+    local = ServerSettings()
+    assert origin_allowed(None, "127.0.0.1:8000", local)
+    assert origin_allowed("http://127.0.0.1:8000", "127.0.0.1:8000", local)
+    assert origin_allowed("http://localhost:8000", "localhost:8000", local)
+    assert not origin_allowed("http://evil.example", "127.0.0.1:8000", local)
+    assert not origin_allowed("http://127.0.0.1:9999", "127.0.0.1:8000", local)
+    assert not origin_allowed("null", "127.0.0.1:8000", local)
+    # DNS rebinding: same-origin, but a non-loopback name while bound to loopback
+    assert not origin_allowed("http://evil.example:8000", "evil.example:8000", local)
+    public = ServerSettings(host="0.0.0.0")
+    assert origin_allowed("http://ocu.lab:8000", "ocu.lab:8000", public)
+    assert origin_allowed("http://ocu.lab", "ocu.lab:80", public)
+    assert not origin_allowed("https://ocu.lab", "ocu.lab:80", public)
+    extra = ServerSettings(allowed_origins=["http://localhost:5173"])
+    assert origin_allowed("http://localhost:5173", "127.0.0.1:8000", extra)
+
+
+def test_server_protocol_token_bucket_refills_at_rate() -> None:
+    b = TokenBucket(rate=100.0, burst=100.0, now=0.0)
+    assert sum(b.take(0.0) for _ in range(150)) == 100
+    assert not b.take(0.0)
+    assert sum(b.take(0.5) for _ in range(100)) == 50  # 0.5 s at 100/s
+    assert sum(b.take(10.0) for _ in range(500)) == 100  # capped at the burst
+
+
+def test_server_protocol_ring_stats_percentiles() -> None:
+    r = RingStats(capacity=100)
+    for i in range(250):
+        r.add(float(i))
+    assert r.count == 250
+    assert r.max == 249.0
+    assert r.percentile(0) == 150.0  # only the last 100 samples are kept
+    assert r.percentile(100) == 249.0
+    assert r.values().tolist() == [float(i) for i in range(150, 250)]  # oldest first
