@@ -224,8 +224,20 @@ class OcuClient:
                                  self.close_code)
         return msg
 
+    def drain(self) -> int:
+        """Discard every queued message (the next ``next_*`` call waits for a fresh one)."""
+        n = 0
+        while not self._queue.empty():
+            if self._queue.get_nowait() is None:
+                self._queue.put_nowait(None)
+                break
+            n += 1
+        return n
+
     async def next_state(self, timeout: float | None = 10.0) -> StateMessage:
-        """The next ``state`` frame (other messages before it are consumed; see :attr:`errors`)."""
+        """The next queued ``state`` frame, in arrival order (messages before it are consumed;
+        errors stay in :attr:`errors`). For the newest state use :attr:`state` or
+        :meth:`drain` first."""
         msg = await self.wait_for(lambda m: isinstance(m, StateMessage), timeout)
         assert isinstance(msg, StateMessage)
         return msg

@@ -33,10 +33,10 @@ def box_map(width: float, height: float, rects: Sequence[Rect], res: float = RES
 
 
 def raycast(world: OccupancyMap, pose: Pose2D, angles: npt.NDArray[np.float64] = LASER_ANGLES,
-            max_range: float = 4.5, range_max: float = 30.0) -> npt.NDArray[np.float64]:
+            max_range: float = 4.2, range_max: float = 30.0) -> npt.NDArray[np.float64]:
     """Ranges (m) of a laser at MOUNT on the robot; ``range_max`` where nothing within max_range."""
     lp = pose.compose(MOUNT.x, MOUNT.y, MOUNT.theta)
-    r = np.arange(0.02, max_range, world.resolution / 2.0)
+    r = np.arange(0.02, max_range, 0.7 * world.resolution)
     a = lp.theta + angles
     px = lp.x + np.cos(a)[:, None] * r[None, :]
     py = lp.y + np.sin(a)[:, None] * r[None, :]

@@ -21,6 +21,7 @@ from ocu_server.api.protocol import (
     ErrorMessage,
     EventMessage,
     GoalStatusMessage,
+    LoaChangedMessage,
     RoleMessage,
     StateMessage,
 )
@@ -163,8 +164,9 @@ def test_server_teleop_moves_the_robot_and_deadman_stops_it(live_server: LiveSer
                 seq = await c.teleop(0.2, 0.0)
                 s = await c.next_state()
                 s = await c.next_state()
-            s = await c.wait_for(lambda m: isinstance(m, StateMessage) and m.ack == seq)
-            assert isinstance(s, StateMessage)
+            acked = await c.wait_for(lambda m: isinstance(m, StateMessage) and m.ack == seq)
+            assert isinstance(acked, StateMessage)
+            s = acked
             assert s.cmd.v == pytest.approx(0.2)
             th = start.pose.theta
             along = ((s.pose.x - start.pose.x) * math.cos(th)
@@ -212,7 +214,7 @@ def test_server_driver_disconnect_zeroes_the_command(live_server: LiveServer) ->
 
 
 def test_server_goal_gives_a_path_and_autonomy_reaches_it(live_server: LiveServer) -> None:
-    sid = _new(live_server)
+    sid = live_server.create_session(arena="training", mode="hi", seed=2)
 
     async def scenario() -> None:
         async with await OcuClient.connect(live_server.url, sid) as c:
@@ -240,7 +242,7 @@ def test_server_goal_gives_a_path_and_autonomy_reaches_it(live_server: LiveServe
 
 
 def _nearby_free_goal(c: OcuClient, x: float, y: float) -> tuple[float, float]:
-    """A free cell 0.6-1.2 m from (x, y) with 0.6 m clearance on the static map."""
+    """The free cell 0.8-1.5 m from (x, y) with the most clearance on the static map."""
     import numpy as np
     from scipy import ndimage
 
@@ -248,14 +250,38 @@ def _nearby_free_goal(c: OcuClient, x: float, y: float) -> tuple[float, float]:
     img = np.asarray(Image.open(io.BytesIO(base64.b64decode(m.png_base64))))[::-1]
     free = img > 250
     clearance = ndimage.distance_transform_edt(free) * m.resolution
-    iy, ix = np.nonzero(clearance > 0.6)
+    iy, ix = np.nonzero(clearance > 0.4)
     wx = m.origin.x + (ix + 0.5) * m.resolution
     wy = m.origin.y + (iy + 0.5) * m.resolution
     d = np.hypot(wx - x, wy - y)
-    ok = np.nonzero((d > 0.6) & (d < 1.2))[0]
+    ok = np.nonzero((d > 0.8) & (d < 1.5))[0]
     assert ok.size, "no free goal near the start"
     k = ok[np.argmax(clearance[iy[ok], ix[ok]])]
     return float(wx[k]), float(wy[k])
+
+
+def test_server_discrete_actions_are_queued_not_merged(live_server: LiveServer) -> None:
+    """Three LOA presses inside one tick reach the Trial as three changes, in order."""
+    sid = _new(live_server)
+
+    async def scenario() -> None:
+        async with await OcuClient.connect(live_server.url, sid) as c:
+            await _teleoperation(c)
+            for name in ("stop", "teleoperation", "stop"):
+                await c.loa(name)
+            seen: list[tuple[str | None, str]] = []
+            while len(seen) < 3:
+                m = await c.wait_for(lambda m: isinstance(m, LoaChangedMessage), 5.0)
+                assert isinstance(m, LoaChangedMessage)
+                assert m.initiator == "operator"
+                seen.append((m.previous, m.new))
+            assert seen == [("teleoperation", "stop"), ("stop", "teleoperation"),
+                            ("teleoperation", "stop")]
+            alert = await c.wait_for(lambda m: m.type == "alert", 5.0)
+            assert getattr(alert, "speech", None) == "stopped"
+
+    run(scenario())
+    live_server.delete_session(sid)
 
 
 # ------------------------------------------------------------------------------ lease

@@ -175,3 +175,27 @@ def test_server_protocol_ring_stats_percentiles() -> None:
     assert r.percentile(0) == 150.0  # only the last 100 samples are kept
     assert r.percentile(100) == 249.0
     assert r.values().tolist() == [float(i) for i in range(150, 250)]  # oldest first
+
+
+def test_server_protocol_doc_examples_are_valid_messages() -> None:
+    """Every JSON example in docs/protocol.md is a valid client or server message."""
+    import re
+    from pathlib import Path
+
+    from pydantic import ValidationError
+
+    from ocu_server.api.protocol import CLIENT_MESSAGE
+
+    doc = (Path(__file__).resolve().parent.parent / "docs" / "protocol.md").read_text()
+    blocks = re.findall(r"```json\n(.*?)```", doc, flags=re.S)
+    assert len(blocks) >= 18
+    seen: set[str] = set()
+    for text in blocks:
+        obj = json.loads(text)
+        try:
+            seen.add(SERVER_MESSAGE.validate_python(obj).type)
+        except ValidationError:
+            seen.add(CLIENT_MESSAGE.validate_python(obj).type)
+    assert seen >= CLIENT_TYPES
+    assert {"hello", "state", "loa_changed", "alert", "goal_status", "collision", "task_prompt",
+            "event", "role", "pong", "error"} <= seen

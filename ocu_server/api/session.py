@@ -124,28 +124,41 @@ class ClientConn:
             return
 
 
-@dataclass
+@dataclass(frozen=True)
+class _Action:
+    """A discrete operator action (goal, cancel, LOA press, task answer) waiting for a tick."""
+
+    inp: OperatorInput
+    client: str
+    ref: int | None
+
+
 class _Pending:
-    """Operator input accumulated between two ticks (latest wins per field)."""
+    """Operator input accumulated between ticks.
 
-    teleop: Twist2D | None = None
-    goal: Pose2D | None = None
-    cancel_goal: bool = False
-    loa: str | None = None
-    loa_requester: str | None = None
-    loa_ref: int | None = None
-    task_answer: dict[str, Any] | None = None
-    ack: int | None = None
+    The teleop command is continuous: the latest one wins. Discrete actions are never merged or
+    dropped: they queue and the Trial gets one per tick, in order (with the latest teleop).
+    """
 
-    def take(self) -> tuple[OperatorInput, tuple[str | None, int | None], int | None]:
-        inp = OperatorInput(teleop=self.teleop, goal=self.goal, cancel_goal=self.cancel_goal,
-                            loa=self.loa, task_answer=self.task_answer)
-        out = (inp, (self.loa_requester, self.loa_ref), self.ack)
-        self.teleop = self.goal = self.loa = self.loa_requester = self.task_answer = None
-        self.loa_ref = None
-        self.cancel_goal = False
-        self.ack = None
-        return out
+    MAX_ACTIONS = 32
+
+    def __init__(self) -> None:
+        self.teleop: Twist2D | None = None
+        self.teleop_ref: int | None = None
+        self.actions: deque[_Action] = deque()
+
+    def take(self) -> tuple[OperatorInput, _Action | None, int | None]:
+        """The tick's input, the action in it (if any), the highest client seq applied."""
+        action = self.actions.popleft() if self.actions else None
+        teleop, ref = self.teleop, self.teleop_ref
+        self.teleop = self.teleop_ref = None
+        if action is None:
+            return OperatorInput(teleop=teleop), None, ref
+        a = action.inp
+        inp = OperatorInput(teleop=teleop, goal=a.goal, cancel_goal=a.cancel_goal, loa=a.loa,
+                            task_answer=a.task_answer)
+        refs = [r for r in (ref, action.ref) if r is not None]
+        return inp, action, max(refs) if refs else None
 
 
 class Session:
@@ -237,19 +250,18 @@ class Session:
                 c.close_after_flush(1011, "session failed")
 
     async def _tick(self) -> None:
-        inp, loa_requester, ack = self._pending.take()
+        inp, action, ack = self._pending.take()
         if ack is not None:
-            self._ack = ack
+            self._ack = ack if self._ack is None else max(self._ack, ack)
         if self.settings.step_in_thread:
             events = await asyncio.to_thread(self.trial.step, inp)
         else:
             events = self.trial.step(inp)
         state = self.trial.snapshot()
-        self._publish(state, events, loa_requester)
+        self._publish(state, events, action)
 
     # ---------------------------------------------------------------------- publishing
-    def _publish(self, state: TrialState, events: list[Event],
-                 loa_requester: tuple[str | None, int | None]) -> None:
+    def _publish(self, state: TrialState, events: list[Event], action: _Action | None) -> None:
         self.latest = state
         scan = None
         if state.scan is not None and state.scan.t != self._last_scan_t:
@@ -267,17 +279,18 @@ class Session:
         frames: list[tuple[str, bool]] = [(msg.model_dump_json(exclude=exclude), True)]
         for ev in events:
             if ev.type == "loa_refused":
-                self._refused(ev, loa_requester)
+                self._refused(ev, action)
                 continue
             frames.extend((m.model_dump_json(), False) for m in event_messages(ev))
         self._downlink(frames, state.comms)
 
-    def _refused(self, ev: Event, requester_ref: tuple[str | None, int | None]) -> None:
-        requester, ref = requester_ref
+    def _refused(self, ev: Event, action: _Action | None) -> None:
+        """Tell the client whose LOA request this was (else the driver) why it was refused."""
         reason = str(ev.data.get("reason", "refused"))
         err = ErrorMessage(code="loa_refused", message=f"LOA request refused: {reason}",
-                           ref=ref, details={k: str(v) for k, v in ev.data.items()})
-        target = self.clients.get(requester) if requester else None
+                           ref=action.ref if action is not None else None,
+                           details={k: str(v) for k, v in ev.data.items()})
+        target = self.clients.get(action.client) if action is not None else None
         if target is None and self.driver is not None:
             target = self.clients.get(self.driver)
         if target is not None:
@@ -369,6 +382,10 @@ class Session:
                                  message="observers cannot command; send take_over first")]
         replies: list[ErrorMessage] = []
         p = self._pending
+        action: OperatorInput | None = None
+        if not isinstance(msg, TeleopCommand) and len(p.actions) >= p.MAX_ACTIONS:
+            return [ErrorMessage(code="busy", ref=ref, message="too many queued actions; "
+                                 "wait for the next state")]
         if isinstance(msg, TeleopCommand):
             cmd, changed = self.trial.limits.clamp(Twist2D(msg.v, msg.w))
             if changed:
@@ -379,25 +396,22 @@ class Session:
                              "applied": {"v": cmd.v, "w": cmd.w},
                              "limits": self._limits.model_dump()}))
             p.teleop = cmd
+            p.teleop_ref = ref
         elif isinstance(msg, GoalCommand):
             x0, y0, x1, y1 = self._bounds
             if not (x0 <= msg.x <= x1 and y0 <= msg.y <= y1):
                 return [ErrorMessage(code="out_of_map", ref=ref,
                                      message=f"goal ({msg.x}, {msg.y}) is outside the map "
                                              f"[{x0}, {x1}] x [{y0}, {y1}] m")]
-            p.goal = Pose2D(msg.x, msg.y, wrap_angle(msg.theta))
-            p.cancel_goal = False
+            action = OperatorInput(goal=Pose2D(msg.x, msg.y, wrap_angle(msg.theta)))
         elif isinstance(msg, CancelGoalCommand):
-            p.goal = None
-            p.cancel_goal = True
+            action = OperatorInput(cancel_goal=True)
         elif isinstance(msg, LoaCommand):
-            p.loa = msg.loa
-            p.loa_requester = c.id
-            p.loa_ref = ref
+            action = OperatorInput(loa=msg.loa)
         elif isinstance(msg, TaskAnswerCommand):
-            p.task_answer = msg.answer
-        if ref is not None:
-            p.ack = ref
+            action = OperatorInput(task_answer=msg.answer)
+        if action is not None:
+            p.actions.append(_Action(action, c.id, ref))
         return replies
 
     # ---------------------------------------------------------------------- REST views

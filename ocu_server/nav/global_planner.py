@@ -68,25 +68,53 @@ class GlobalPlanner:
             h, w = math.ceil(costmap.height / f), math.ceil(costmap.width / f)
             pad = np.full((h * f, w * f), NO_INFORMATION, dtype=np.uint8)
             pad[:costmap.height, :costmap.width] = data
-            # Max-pool, but let "unknown" lose against known costs only where a cell is mixed
-            # with free space it would otherwise block: 255 counts as worst, like lethal.
+            # Max-pool: a planning cell is as bad as its worst fine cell (255 counts as worst).
             data = pad.reshape(h, f, w, f).max(axis=(1, 3))
+        self.base_grid = data
         self.grid = data
         self.origin_x, self.origin_y = costmap.origin_x, costmap.origin_y
-        c = data.astype(np.float64)
-        trav = 1.0 + cfg.cost_factor * c / cfg.neutral_cost
-        blocked = data >= INSCRIBED
-        if cfg.allow_unknown:
-            blocked &= data != NO_INFORMATION
-            trav[data == NO_INFORMATION] = 1.0 + cfg.cost_factor * 252.0 / cfg.neutral_cost
-        trav[blocked] = np.inf
-        self.traversal = trav
+        self.traversal = self._traversal(data)
         self._mcp: MCP_Geometric | None = None
         self._potential: F64Array | None = None
         self._cache: tuple[F64Array, IntArray, IntArray] | None = None
         self.goal: tuple[float, float] | None = None
         self._goal_cell: tuple[int, int] | None = None
         self.reason = "no goal"
+
+    def _traversal(self, grid: npt.NDArray[np.uint8]) -> F64Array:
+        """navfn cell costs (free = 1) of a planning grid; inf = impassable."""
+        cfg = self.config
+        trav = 1.0 + cfg.cost_factor * grid.astype(np.float64) / cfg.neutral_cost
+        blocked = grid >= INSCRIBED
+        if cfg.allow_unknown:
+            blocked &= grid != NO_INFORMATION
+            trav[grid == NO_INFORMATION] = 1.0 + cfg.cost_factor * 252.0 / cfg.neutral_cost
+        trav[blocked] = np.inf
+        return trav
+
+    def overlay(self, window: Costmap | None, recompute: bool = True) -> bool:
+        """Plan on the static costmap combined (cell-wise max) with ``window`` (e.g. the local
+        costmap, on the same cell grid), or on the static costmap alone (None); recomputes the
+        potential of the current goal if ``recompute``. Returns :meth:`set_goal`'s result
+        (True if there is nothing to recompute)."""
+        if window is None and self.grid is self.base_grid:
+            return True
+        grid = self.base_grid
+        if window is not None:
+            grid = grid.copy()
+            res = self.costmap.resolution
+            f = self.factor
+            ox = round((window.origin_x - self.origin_x) / res)
+            oy = round((window.origin_y - self.origin_y) / res)
+            iy, ix = np.indices(window.data.shape)
+            gx, gy = (ix + ox) // f, (iy + oy) // f
+            ok = (gx >= 0) & (gx < grid.shape[1]) & (gy >= 0) & (gy < grid.shape[0])
+            np.maximum.at(grid, (gy[ok], gx[ok]), window.data[ok])
+        self.grid = grid
+        self.traversal = self._traversal(grid)
+        if self.goal is None or not recompute:
+            return True
+        return self.set_goal(*self.goal)
 
     # -- coordinates --------------------------------------------------------------------
     def _cell(self, x: float, y: float) -> tuple[int, int]:
@@ -212,6 +240,16 @@ class GlobalPlanner:
                 return full, full_codes, np.concatenate([head, tail]).astype(np.intp)
         return pts, codes, self._shortcut_anchors(pts)
 
+    def _grid_cost(self, x: F64Array, y: F64Array) -> F64Array:
+        """Planning-grid costs (static + any overlay) at world points; 255 off the grid."""
+        ix = np.floor((x - self.origin_x) / self.resolution).astype(np.intp)
+        iy = np.floor((y - self.origin_y) / self.resolution).astype(np.intp)
+        h, w = self.grid.shape
+        ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        out = np.full(ix.shape, float(NO_INFORMATION))
+        out[ok] = self.grid[iy[ok], ix[ok]]
+        return out
+
     def _shortcut_anchors(self, pts: F64Array) -> IntArray:
         """Remove the 8-connected grid's zig-zags: greedily replace runs of path points by a
         straight segment whose highest cost does not exceed the highest cost of the run it
@@ -222,8 +260,7 @@ class GlobalPlanner:
         n = pts.shape[0]
         if n <= 2:
             return np.arange(n, dtype=np.intp)
-        cm = self.costmap
-        pc = cm.cost_at(pts[:, 0], pts[:, 1]).astype(np.float64)
+        pc = self._grid_cost(pts[:, 0], pts[:, 1])
         if pc[0] >= INSCRIBED:  # a start in the inscribed zone
             pc[0] = pc[1]
         look = self.config.shortcut_lookahead
@@ -231,7 +268,7 @@ class GlobalPlanner:
         # farthest admissible one).
         offsets = np.unique(np.concatenate([np.arange(1, min(20, look) + 1),
                                             np.arange(24, look + 1, 4)]))
-        spacing = 0.7 * cm.resolution
+        spacing = 0.7 * self.costmap.resolution
         anchors = [0]
         i = 0
         while i < n - 1:
@@ -240,7 +277,7 @@ class GlobalPlanner:
             t = np.linspace(0.0, 1.0, max(2, math.ceil(longest / spacing) + 1))
             sx = pts[i, 0] + t[None, :] * (pts[js, 0] - pts[i, 0])[:, None]
             sy = pts[i, 1] + t[None, :] * (pts[js, 1] - pts[i, 1])[:, None]
-            seg = cm.cost_at(sx, sy).astype(np.float64)
+            seg = self._grid_cost(sx, sy)
             seg[:, 0] = pc[i]
             seg_max = seg.max(axis=1)
             run_max = np.maximum.accumulate(pc[i:js[-1] + 1])[js - i]

@@ -23,7 +23,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
-from ocu_server.nav.costmap import CostmapConfig, LocalCostmap, StaticCostmap
+from ocu_server.nav.costmap import (
+    INSCRIBED,
+    LETHAL,
+    CostmapConfig,
+    LocalCostmap,
+    StaticCostmap,
+)
 from ocu_server.nav.dwa import DwaConfig, DwaDebug, DwaPlanner
 from ocu_server.nav.global_planner import GlobalPlanner, GlobalPlannerConfig
 
@@ -62,6 +68,11 @@ class NavigatorConfig(BaseModel):
     recovery_rotation_speed: float = Field(0.8, gt=0.0, le=5.0, description="rad/s")
     planner_patience: float = Field(
         5.0, ge=0.0, description="s the autonomy keeps trying to re-plan before recovery")
+    replan_around_obstacles: bool = Field(
+        True, description="when the path runs into a local-costmap obstacle, re-plan on the "
+        "static map combined with the local window (needs use_local_costmap)")
+    blocked_replan_interval: float = Field(
+        1.0, ge=0.0, description="s between two such obstacle re-plans (each ~10-25 ms)")
 
 
 def expert_config() -> NavigatorConfig:
@@ -106,6 +117,7 @@ class Navigator:
         self._rot_left = 0.0
         self._rot_prev = 0.0
         self._t: float | None = None
+        self._blocked_t = -math.inf
 
     # -- goal management ----------------------------------------------------------------
     def set_goal(self, goal: Pose2D, pose: Pose2D | None = None) -> GoalStatus:
@@ -118,7 +130,9 @@ class Navigator:
         self.recovery_state = "none"
         self._last_plan_t = -math.inf
         self._plan_fail_t = None
+        self._blocked_t = -math.inf
         self._t = None
+        self.planner.overlay(None, recompute=False)
         if pose is not None:
             self._pose = pose
         if not self.planner.set_goal(goal.x, goal.y):
@@ -185,6 +199,8 @@ class Navigator:
             - 1e-9
         if self.path is None or due:
             self._replan(t, pose)
+        elif self._path_blocked(t, pose):
+            self._replan(t, pose, around_obstacles=True)
         if self.status != GoalStatus.ACTIVE:
             return self.last_command
         if self.path is None:
@@ -217,8 +233,33 @@ class Navigator:
         self.last_command = cmd if valid else Twist2D()
         return self.last_command
 
-    def _replan(self, t: float, pose: Pose2D) -> None:
+    def _path_blocked(self, t: float, pose: Pose2D) -> bool:
+        """Whether the path runs into an inscribed/lethal local-costmap cell (beyond the
+        robot's own footprint), and an obstacle re-plan is allowed now."""
+        cfg = self.config
+        if (self.local is None or not cfg.replan_around_obstacles or self.path is None
+                or t - self._blocked_t < cfg.blocked_replan_interval - 1e-9):
+            return False
+        pts = self.dwa.local_path(pose, self.path)
+        d = np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y)
+        pts = pts[d > self.dwa.r_circ]
+        if pts.shape[0] == 0:
+            return False
+        c = self.local.costmap.cost_at(pts[:, 0], pts[:, 1])  # 255 = beyond the window
+        return bool(np.any((c == INSCRIBED) | (c == LETHAL)))
+
+    def _replan(self, t: float, pose: Pose2D, around_obstacles: bool = False) -> None:
         self._last_plan_t = t
+        if around_obstacles and self.local is not None:
+            self._blocked_t = t
+            self.planner.overlay(self.local.costmap)
+            path = self.planner.plan(pose.x, pose.y)
+            if path is None:  # blocked for good as far as the window shows: keep the map's
+                self.planner.overlay(None)
+            else:
+                self._plan_fail_t = None
+                self._set_path(path)
+                return
         path = self.planner.plan(pose.x, pose.y)
         if path is not None:
             self._plan_fail_t = None

@@ -362,6 +362,7 @@ class Trial:
         self._emit(change.t, "loa_changed", **loa_change_dict(change))
 
     def _set_goal_status(self, t: float, status: str, reason: str | None = None) -> None:
+        status = str(status)  # plain str, also for StrEnum values
         if status == self._goal_status and status != "active":
             return
         self._goal_status = status
