@@ -22,7 +22,7 @@ Rect = tuple[float, float, float, float]
 
 def box_map(width: float, height: float, rects: Sequence[Rect], res: float = RES,
             border: float = 0.1) -> OccupancyMap:
-    """Free ``width`` x ``height`` m map with a wall border and filled rectangles (x0, y0, x1, y1)."""
+    """Free ``width`` x ``height`` m map, wall border, filled rectangles (x0, y0, x1, y1) m."""
     data = np.zeros((round(height / res), round(width / res)), dtype=np.int8)
     m = OccupancyMap(data, res)
     all_rects = [*rects, (0, 0, width, border), (0, height - border, width, height),

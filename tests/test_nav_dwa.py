@@ -153,3 +153,23 @@ def test_dead_end_escapes_backwards() -> None:
     assert dbg2.n_candidates == 20 + 1
     dwa.compute(Pose2D(3.35, 1.5, 0.0), -0.1, 0.0, line(3.35, 3.75), cm)
     assert not dwa.escaping
+
+
+def test_batched_rollouts_equal_single_ones() -> None:
+    m = box_map(10.0, 3.0, [(3.2, 1.0, 3.5, 1.6)])
+    cm = StaticCostmap.from_map(m).window(2.5, 1.5, 4.0)
+    dwa = DwaPlanner()
+    pose = Pose2D(2.5, 1.4, 0.1)
+    cells, rem = dwa._path_cells(dwa.local_path(pose, line(2.5, 9.0)), cm)
+    rng = np.random.default_rng(7)
+    vs = np.concatenate([rng.uniform(0.1, 0.4, 30), np.zeros(5), [-0.1]])
+    ws = np.concatenate([rng.uniform(-0.8, 0.8, 30), rng.uniform(-0.8, 0.8, 5), [0.0]])
+    batch = dwa._evaluate(pose, vs, ws, cm, cells, rem)
+    for i in range(vs.size):
+        one = dwa._evaluate(pose, vs[i:i + 1], ws[i:i + 1], cm, cells, rem)
+        assert one.cost[0] == pytest.approx(batch.cost[i])
+        assert one.x_end[0] == pytest.approx(batch.x_end[i])
+    assert (batch.cost < 0).any() and (batch.cost >= 0).any()
+    # a straight rollout ends at v * (n - 1) * sim_time / n, as the original's last point
+    one = dwa._evaluate(pose, np.array([0.2]), np.array([0.0]), cm, cells, rem)
+    assert one.x_end[0] - pose.x == pytest.approx(0.2 * 11 / 12 * 1.5 * math.cos(0.1))

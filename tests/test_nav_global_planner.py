@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from nav_testlib import box_map
 
+from ocu_server.geometry import Pose2D
 from ocu_server.nav.costmap import INSCRIBED, StaticCostmap
 from ocu_server.nav.global_planner import GlobalPlanner, GlobalPlannerConfig
 
@@ -94,3 +95,39 @@ def test_incremental_extraction_matches_a_fresh_one() -> None:
         assert a is not None and b is not None
         assert _length(a) == pytest.approx(_length(b), rel=0.02, abs=0.05)
         assert a[-1] == pytest.approx([7.0, 1.0])
+
+
+def test_overlay_plans_around_a_local_obstacle_and_can_be_removed() -> None:
+    from ocu_server.nav.costmap import CostmapConfig, LocalCostmap
+
+    m = box_map(10.0, 3.0, [])
+    cm = StaticCostmap.from_map(m)
+    gp = GlobalPlanner(cm)
+    assert gp.set_goal(8.0, 1.5)
+    straight = gp.plan(2.0, 1.5)
+    assert straight is not None and np.abs(straight[:, 1] - 1.5).max() < 1e-6
+    # a local window whose obstacle layer holds a box across the straight line
+    local = LocalCostmap(CostmapConfig(), cm)
+    local.update(Pose2D(3.5, 1.5, 0.0), np.empty(0), np.empty(0))
+    assert local.costmap.origin_x == pytest.approx(1.5)
+    assert local.costmap.origin_y == pytest.approx(-0.5)
+    local._obstacles[60:100, 100:104] = True  # x 4.0..4.1, y 1.0..2.0
+    window = local._rebuild()
+    assert window.cost_at(4.05, 1.5)[()] == 254
+    assert gp.overlay(window)
+    around = gp.plan(2.0, 1.5)
+    assert around is not None
+    assert np.all(gp._grid_cost(around[1:-1, 0], around[1:-1, 1]) < INSCRIBED)
+    assert np.abs(around[:, 1] - 1.5).max() > 0.5
+    assert gp.overlay(None)
+    again = gp.plan(2.0, 1.5)
+    assert again is not None and np.abs(again[:, 1] - 1.5).max() < 1e-6
+
+
+def test_config_is_validated() -> None:
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError):
+        GlobalPlannerConfig(plan_resolution=-1.0)
+    with pytest.raises(ValidationError):
+        GlobalPlannerConfig(bogus=1)  # type: ignore[call-arg]

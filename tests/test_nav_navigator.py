@@ -33,13 +33,14 @@ def test_closed_loop_reaches_the_goal_in_a_maze(laser: bool) -> None:
     assert not any(footprint_hits(MAZE, p) for p in poses[::2])
     assert ticks < 900  # ~12 m of route at up to 0.4 m/s
     assert nav.update(ticks * 0.1 + 0.1, pose, 0.0, 0.0).v == 0.0  # idle after success
+    assert nav.path is None
 
 
 def test_passes_through_a_one_metre_door() -> None:
     m = box_map(6.0, 4.0, [(2.95, 0.0, 3.05, 1.5), (2.95, 2.5, 3.05, 4.0)])  # door y 1.5..2.5
     nav = Navigator(m, expert_config())
     goal = Pose2D(5.0, 3.2, 0.0)
-    pose, poses, _ = drive(nav, m, Pose2D(1.0, 0.8, 0.0), goal)
+    _, poses, _ = drive(nav, m, Pose2D(1.0, 0.8, 0.0), goal)
     assert nav.status == GoalStatus.SUCCEEDED, nav.status_reason
     xs = np.array([p.x for p in poses])
     assert xs.min() < 2.5 and xs.max() > 3.5
@@ -114,4 +115,5 @@ def test_cancel_and_path_version() -> None:
     assert nav.path_version == v0 + 2
     nav.cancel()
     assert nav.status == GoalStatus.CANCELLED
+    assert nav.path is None and nav.path_version == v0 + 3
     assert nav.update(0.2, start, 0.0, 0.0).v == 0.0

@@ -9,11 +9,11 @@ import base64
 import io
 import json
 import math
+import time
 
 import httpx
 import pytest
 from PIL import Image
-from server_fixture import LiveServer, live_server, run
 from websockets.asyncio.client import connect as ws_connect
 from websockets.exceptions import ConnectionClosed
 
@@ -26,6 +26,11 @@ from ocu_server.api.protocol import (
     StateMessage,
 )
 from ocu_server.client import OcuClient, OcuClientError
+
+try:  # tests/ on sys.path (pytest's default rootdir-less import mode) ...
+    from server_fixture import LiveServer, live_server, run
+except ImportError:  # ... or tests/ as a package
+    from tests.server_fixture import LiveServer, live_server, run  # type: ignore[no-redef]
 
 __all__ = ["live_server"]  # the fixture, re-exported for pytest
 
@@ -64,10 +69,17 @@ def test_server_rest_endpoints(live_server: LiveServer) -> None:
         assert r.status_code == 201
         body = r.json()
         assert body["ws"] == f"/ws/sessions/{body['id']}"
-        detail = h.get(f"/api/sessions/{body['id']}").json()
+        for _ in range(100):  # the first tick is at most one period after creation
+            detail = h.get(f"/api/sessions/{body['id']}").json()
+            if detail["state"] is not None:
+                break
+            time.sleep(0.05)
         assert detail["mode"] == "hi"
         assert detail["seed"] == 3
-        assert "metrics" in detail
+        assert detail["metrics"]["collisions"] == 0  # Trial.summary() so far
+        assert detail["metrics"]["seed"] == 3
+        assert detail["state"]["seq"] >= 0
+        assert detail["timing"]["ticks"] >= 1
         assert "timing" in detail
         assert h.delete(f"/api/sessions/{body['id']}").status_code == 204
         assert h.get(f"/api/sessions/{body['id']}").status_code == 404
@@ -284,6 +296,25 @@ def test_server_discrete_actions_are_queued_not_merged(live_server: LiveServer) 
     live_server.delete_session(sid)
 
 
+def test_server_loa_refusal_goes_back_to_the_requester(live_server: LiveServer) -> None:
+    sid = live_server.create_session(mode="ri", seed=4)  # operator may only press stop
+
+    async def scenario() -> None:
+        async with await OcuClient.connect(live_server.url, sid) as c, \
+                await OcuClient.connect(live_server.url, sid, role="observer") as o:
+            seq = await c.loa("autonomy")
+            err = await _error(c, "loa_refused")
+            assert err.ref == seq
+            assert "ri" in err.message
+            s = await c.next_state()
+            assert s.loa == "teleoperation"
+            await o.ping()
+            assert not any(e.code == "loa_refused" for e in o.errors)  # only the requester
+
+    run(scenario())
+    live_server.delete_session(sid)
+
+
 # ------------------------------------------------------------------------------ lease
 def test_server_driver_lease_observers_and_take_over(live_server: LiveServer) -> None:
     sid = _new(live_server)
@@ -445,6 +476,35 @@ def test_server_two_sessions_are_isolated(live_server: LiveServer) -> None:
     run(scenario())
     live_server.delete_session(s1)
     live_server.delete_session(s2)
+
+
+def test_server_failing_trial_is_isolated(live_server: LiveServer) -> None:
+    """A Trial that raises ends its own session (error + close 1011), not its neighbours."""
+    bad, good = _new(live_server), _new(live_server)
+    session = live_server.app.state.manager.get(bad)
+
+    async def scenario() -> None:
+        c_bad = await OcuClient.connect(live_server.url, bad, role="observer")
+        c_good = await OcuClient.connect(live_server.url, good, role="observer")
+        await c_bad.next_state()
+
+        def boom(_inp: object) -> list[object]:
+            raise RuntimeError("simulated fault")
+
+        session.trial.step = boom
+        err = await _error(c_bad, "session_failed", 5.0)
+        assert "simulated fault" in err.message
+        assert await c_bad.wait_closed(5.0) == 1011
+        s1 = await c_good.next_state()
+        s2 = await c_good.next_state()
+        assert s2.seq == s1.seq + 1
+        with live_server.http() as h:
+            assert h.get(f"/api/sessions/{bad}").json()["failed"].startswith("RuntimeError")
+        await c_good.close()
+
+    run(scenario())
+    live_server.delete_session(bad)
+    live_server.delete_session(good)
 
 
 # ------------------------------------------------------------------------------ origin

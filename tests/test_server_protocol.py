@@ -199,3 +199,37 @@ def test_server_protocol_doc_examples_are_valid_messages() -> None:
     assert seen >= CLIENT_TYPES
     assert {"hello", "state", "loa_changed", "alert", "goal_status", "collision", "task_prompt",
             "event", "role", "pong", "error"} <= seen
+
+
+def test_server_protocol_slow_client_drops_oldest_state_frames() -> None:
+    from ocu_server.api.session import ClientConn
+
+    c = ClientConn("x", limit=4)
+    for i in range(4):
+        c.send(f"state{i}", droppable=True)
+    c.send("event", droppable=False)  # never dropped, even over the limit
+    c.send("state4", droppable=True)  # drops the oldest queued state frame
+    queued = [text for text, _ in c._outbox]
+    assert queued == ["state1", "state2", "state3", "event", "state4"]
+    assert c.dropped_states == 1
+
+
+def test_server_protocol_serve_arguments() -> None:
+    import argparse
+
+    from ocu_server.api.serve import add_serve_arguments, server_url
+
+    p = argparse.ArgumentParser()
+    add_serve_arguments(p)
+    a = p.parse_args([])
+    assert (a.host, a.port, a.arena, a.mode, a.switcher) == ("127.0.0.1", 8000, "sim_maze",
+                                                             "mi", "fuzzy")
+    assert not a.open_browser
+    a = p.parse_args(["--host", "0.0.0.0", "--port", "9000", "--mode", "hi", "--open"])
+    assert (a.host, a.port, a.mode, a.open_browser) == ("0.0.0.0", 9000, "hi", True)
+    with pytest.raises(SystemExit):
+        p.parse_args(["--mode", "warp"])
+    assert server_url("0.0.0.0", 8000) == "http://127.0.0.1:8000/"
+    assert server_url("::1", 8000) == "http://[::1]:8000/"
+    assert ServerSettings().loopback
+    assert not ServerSettings(host="0.0.0.0").loopback

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import time
 from collections.abc import AsyncIterator
@@ -25,6 +26,17 @@ _FALLBACK_PAGE = """<!doctype html><html><head><meta charset="utf-8"><title>ocu-
 """
 
 
+def _install_camera(app: FastAPI, settings: ServerSettings) -> bool:
+    """Add the robot-camera endpoint when its module is importable (it is optional)."""
+    try:
+        from ocu_server.api.camera import install_camera
+    except Exception as exc:  # an optional feature must never stop the server
+        log.warning("robot camera view unavailable: %s", exc)
+        return False
+    install_camera(app, enabled=settings.camera, host=settings.host)
+    return True
+
+
 def create_app(settings: ServerSettings | None = None) -> FastAPI:
     """Build the app. At start-up it creates the default session (``settings.default_session``,
     ``"default"`` unless disabled) for ``settings.arena``; at shutdown it stops every session."""
@@ -39,6 +51,10 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            if camera_installed:
+                from ocu_server.api.camera import close_camera
+
+                await asyncio.to_thread(close_camera, app)
             await app.state.manager.close_all()
 
     app = FastAPI(title="ocu-sim OCU server", version=__version__, lifespan=lifespan,
@@ -54,6 +70,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
                                           *settings.allowed_hosts])
     app.include_router(rest.router)
     app.include_router(ws.router)
+    camera_installed = _install_camera(app, settings)
     if settings.web_dir.is_dir():
         app.mount("/", StaticFiles(directory=settings.web_dir, html=True), name="web")
     else:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 import uuid
 
 from ocu_server.api.session import Session, phase_for
@@ -55,6 +56,9 @@ class SessionManager:
                               phase_s=phase_for(self._created, period))
             self._created += 1
             self.sessions[sid] = session
+            # The arena and Trial are long-lived: move them out of the collector's generations
+            # so full collections stay short (they pause every session's tick loop).
+            gc.freeze()
             session.start()
             return session
 

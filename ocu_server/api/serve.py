@@ -32,7 +32,8 @@ def build_server(settings: ServerSettings, sock: socket.socket | None = None) ->
     config = uvicorn.Config(
         create_app(settings), host=settings.host, port=settings.port,
         log_level=settings.log_level, ws_max_size=settings.ws_max_size,
-        ws_ping_interval=20.0, ws_ping_timeout=20.0, lifespan="on", access_log=False,
+        # keep-alive pings: a vanished driver's lease is freed within ~15 s
+        ws_ping_interval=5.0, ws_ping_timeout=10.0, lifespan="on", access_log=False,
     )
     return uvicorn.Server(config)
 
@@ -81,6 +82,8 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--web-dir", default=None, help="folder of the browser UI")
     parser.add_argument("--open", dest="open_browser", action="store_true",
                         help="open the UI in a browser")
+    parser.add_argument("--no-camera", dest="camera", action="store_false",
+                        help="disable the robot-camera (viser) view")
     parser.add_argument("--log-level", default="info",
                         choices=["critical", "error", "warning", "info", "debug"])
 
@@ -90,7 +93,7 @@ def serve_from_args(args: argparse.Namespace) -> int:
     run_server(host=args.host, port=args.port, arena=args.arena, mode=args.mode,
                switcher=args.switcher, open_browser=args.open_browser, seed=args.seed,
                sim_rate_hz=args.sim_rate_hz, web_dir=args.web_dir, log_level=args.log_level,
-               time_scale=args.time_scale)
+               time_scale=args.time_scale, camera=args.camera)
     return 0
 
 

@@ -24,7 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from ocu_server.api.encode import arena_message, event_messages, path_msg, scan_msg, state_message
+from ocu_server.api.encode import (
+    arena_message,
+    event_messages,
+    jsonable,
+    path_msg,
+    scan_msg,
+    state_message,
+)
 from ocu_server.api.protocol import (
     ArenaMsg,
     CancelGoalCommand,
@@ -56,6 +63,9 @@ log = logging.getLogger("ocu_server.api")
 SERVER_NAME = "ocu-sim"
 LOAS = ["stop", "teleoperation", "autonomy"]
 CLOSE_SESSION_GONE = 4410
+# Trial events that answer one client's request: sent to that client as an ``error``.
+REFUSALS = {"loa_refused": "LOA request", "task_answer_refused": "task answer",
+            "input_rejected": "input"}
 CLOSE_TOO_SLOW = 4008
 
 SendText = Callable[[str], Awaitable[None]]
@@ -278,16 +288,16 @@ class Session:
         exclude = {k for k, v in (("scan", scan), ("path", path)) if v is None}
         frames: list[tuple[str, bool]] = [(msg.model_dump_json(exclude=exclude), True)]
         for ev in events:
-            if ev.type == "loa_refused":
+            if ev.type in REFUSALS:
                 self._refused(ev, action)
                 continue
             frames.extend((m.model_dump_json(), False) for m in event_messages(ev))
         self._downlink(frames, state.comms)
 
     def _refused(self, ev: Event, action: _Action | None) -> None:
-        """Tell the client whose LOA request this was (else the driver) why it was refused."""
+        """Tell the client whose request this was (else the driver) why it was refused."""
         reason = str(ev.data.get("reason", "refused"))
-        err = ErrorMessage(code="loa_refused", message=f"LOA request refused: {reason}",
+        err = ErrorMessage(code=ev.type, message=f"{REFUSALS[ev.type]} refused: {reason}",
                            ref=action.ref if action is not None else None,
                            details={k: str(v) for k, v in ev.data.items()})
         target = self.clients.get(action.client) if action is not None else None
@@ -427,8 +437,6 @@ class Session:
         }
 
     def detail(self) -> dict[str, Any]:
-        from ocu_server.api.encode import jsonable
-
         out = self.info()
         if self._latest_msg is not None:
             full = self._latest_msg.model_copy(update={"scan": None, "path": self._path})

@@ -54,6 +54,7 @@ class ServerSettings(BaseModel):
     allowed_hosts: list[str] = Field(default_factory=list)  # extra Host names when on loopback
     web_dir: Path = Field(default_factory=default_web_dir)
     open_browser: bool = False
+    camera: bool = True  # the robot-camera view (``api/camera.py``, needs the optional viser)
     log_level: str = "info"
 
     @property

@@ -85,9 +85,27 @@ def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
     cost = cost_of_distance(dist, inscribed_radius, inflation_radius, cost_scaling_factor)
     if unknown is not None and unknown.any():
         cost[unknown & (cost < INSCRIBED)] = NO_INFORMATION
-        dist = ndimage.distance_transform_edt(~(obstacles | unknown)).astype(np.float32) \
-            * np.float32(resolution)
+        if _exposed(unknown, obstacles):
+            dist = ndimage.distance_transform_edt(~(obstacles | unknown)).astype(np.float32) \
+                * np.float32(resolution)
+        else:  # unknown only behind obstacles: nothing free is nearer to it than to them
+            dist = dist.copy()
+            dist[unknown] = 0.0
     return cost, dist
+
+
+def _exposed(unknown: BoolArray, obstacles: BoolArray) -> bool:
+    """Whether an unknown cell touches (8-neighbourhood) a cell that is neither unknown nor an
+    obstacle."""
+    open_ = ~(unknown | obstacles)
+    pad = np.pad(unknown, 1)
+    near = np.zeros_like(unknown)
+    h, w = unknown.shape
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            if dy != 1 or dx != 1:
+                near |= pad[dy:dy + h, dx:dx + w]
+    return bool(np.any(near & open_))
 
 
 class CostmapConfig(BaseModel):
@@ -262,6 +280,7 @@ class LocalCostmap:
         self.config = config or CostmapConfig()
         self.static = static_map
         self.n = round(self.config.window_size / self.config.resolution)
+        self._r_ins = self.config.inscribed_radius
         self._obstacles: BoolArray = np.zeros((self.n, self.n), dtype=np.bool_)
         self._ix0: int | None = None
         self._iy0: int | None = None
@@ -330,12 +349,13 @@ class LocalCostmap:
         ox, oy = self._gx + self._ix0 * res, self._gy + self._iy0 * res
         if r.size >= 2:
             # Clearing by polar look-up of every window cell (see class docstring).
-            centres = (np.arange(self.n) + 0.5) * res
-            cx = centres[None, :] + ox - lp.x
-            cy = centres[:, None] + oy - lp.y
-            rho = np.hypot(cx, cy)
-            phi = np.arctan2(cy, cx) - lp.theta
-            phi = (phi + np.pi) % (2.0 * np.pi) - np.pi
+            centres = (np.arange(self.n, dtype=np.float32) + np.float32(0.5)) * np.float32(res)
+            dx = centres[None, :] + np.float32(ox - lp.x)
+            dy = centres[:, None] + np.float32(oy - lp.y)
+            c, s = np.float32(math.cos(lp.theta)), np.float32(math.sin(lp.theta))
+            fx, fy = c * dx + s * dy, c * dy - s * dx  # cell centres in the laser frame
+            rho = np.hypot(fx, fy)
+            phi = np.arctan2(fy, fx)
             step = (a[-1] - a[0]) / (a.size - 1)
             k = np.rint((phi - a[0]) / step).astype(np.intp)
             in_fov = (k >= 0) & (k < a.size)
@@ -374,7 +394,7 @@ class LocalCostmap:
                 s_unk[win] = st.unknown_mask[sy0:sy1, sx0:sx1]
             lethal |= s_leth
             unknown = s_unk & ~lethal
-        cost, dist = inflate(lethal, res, cfg.inscribed_radius, cfg.inflation_radius,
+        cost, dist = inflate(lethal, res, self._r_ins, cfg.inflation_radius,
                              cfg.cost_scaling_factor, unknown)
         self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
                                self._gy + self._iy0 * res, dist)

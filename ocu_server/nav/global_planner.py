@@ -106,8 +106,9 @@ class GlobalPlanner:
             f = self.factor
             ox = round((window.origin_x - self.origin_x) / res)
             oy = round((window.origin_y - self.origin_y) / res)
-            iy, ix = np.indices(window.data.shape)
-            gx, gy = (ix + ox) // f, (iy + oy) // f
+            idx = np.indices(window.data.shape)
+            gx: IntArray = (idx[1] + ox) // f
+            gy: IntArray = (idx[0] + oy) // f
             ok = (gx >= 0) & (gx < grid.shape[1]) & (gy >= 0) & (gy < grid.shape[0])
             np.maximum.at(grid, (gy[ok], gx[ok]), window.data[ok])
         self.grid = grid
@@ -268,7 +269,7 @@ class GlobalPlanner:
         # farthest admissible one).
         offsets = np.unique(np.concatenate([np.arange(1, min(20, look) + 1),
                                             np.arange(24, look + 1, 4)]))
-        spacing = 0.7 * self.costmap.resolution
+        spacing = 0.7 * self.resolution
         anchors = [0]
         i = 0
         while i < n - 1:

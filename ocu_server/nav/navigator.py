@@ -8,8 +8,10 @@ recovery: it reports the DWA command every tick while a goal is active).
 The cost-to-go field is computed once per goal (the global costmap is static), so re-extracting
 is a cheap traceback. Default 1 Hz for the autonomy (keeps the path starting at the robot, like
 a move_base configured with a planner frequency, at ~1 ms a second); the expert re-extracts every
-tick (10 Hz) because it must judge the robot from wherever the operator has driven it. With 0 the
-path is only re-planned when needed (no path point in the local window, or after a recovery).
+tick (10 Hz) because it must judge the robot from wherever the operator has driven it — unless the
+robot is still within ``replan_min_deviation`` (expert: 5 cm) of the current path, where a new
+extraction would give the same path. With 0 the path is only re-planned when needed (no path
+point in the local window, the path runs into a local-costmap obstacle, or after a recovery).
 """
 
 from __future__ import annotations
@@ -68,6 +70,9 @@ class NavigatorConfig(BaseModel):
     recovery_rotation_speed: float = Field(0.8, gt=0.0, le=5.0, description="rad/s")
     planner_patience: float = Field(
         5.0, ge=0.0, description="s the autonomy keeps trying to re-plan before recovery")
+    replan_min_deviation: float = Field(
+        0.0, ge=0.0, le=1.0, description="m; a due re-extraction is skipped while the robot is "
+        "within this distance of the current path (0 = always re-extract)")
     replan_around_obstacles: bool = Field(
         True, description="when the path runs into a local-costmap obstacle, re-plan on the "
         "static map combined with the local window (needs use_local_costmap)")
@@ -77,7 +82,8 @@ class NavigatorConfig(BaseModel):
 
 def expert_config() -> NavigatorConfig:
     """The EMICS expert: static costmap only, no recovery, path re-extracted every tick."""
-    return NavigatorConfig(use_local_costmap=False, recovery=False, planner_frequency=10.0)
+    return NavigatorConfig(use_local_costmap=False, recovery=False, planner_frequency=10.0,
+                           replan_min_deviation=0.05)
 
 
 def autonomy_config() -> NavigatorConfig:
@@ -153,9 +159,11 @@ class Navigator:
             self._finish(GoalStatus.CANCELLED, "cancelled")
 
     def _finish(self, status: GoalStatus, reason: str) -> GoalStatus:
+        """End the goal: no path, zero command."""
         self.status, self.status_reason = status, reason
         self.recovery_state = "none"
         self.last_command = Twist2D()
+        self._set_path(None)
         return status
 
     def _set_path(self, path: F64Array | None) -> None:
@@ -197,8 +205,10 @@ class Navigator:
 
         due = cfg.planner_frequency > 0.0 and t - self._last_plan_t >= 1.0 / cfg.planner_frequency \
             - 1e-9
-        if self.path is None or due:
+        if self.path is None or (due and self._deviated(pose)):
             self._replan(t, pose)
+        elif due:
+            self._last_plan_t = t
         elif self._path_blocked(t, pose):
             self._replan(t, pose, around_obstacles=True)
         if self.status != GoalStatus.ACTIVE:
@@ -232,6 +242,15 @@ class Navigator:
                 return self._start_recovery(t, pose, "no progress")
         self.last_command = cmd if valid else Twist2D()
         return self.last_command
+
+    def _deviated(self, pose: Pose2D) -> bool:
+        """Whether the robot is farther than ``replan_min_deviation`` from the current path
+        (a re-extraction from closer would return the same path)."""
+        dev = self.config.replan_min_deviation
+        if dev <= 0.0 or self.path is None:
+            return True
+        d2 = (self.path[:, 0] - pose.x) ** 2 + (self.path[:, 1] - pose.y) ** 2
+        return bool(d2.min() > dev * dev)
 
     def _path_blocked(self, t: float, pose: Pose2D) -> bool:
         """Whether the path runs into an inscribed/lethal local-costmap cell (beyond the

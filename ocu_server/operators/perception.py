@@ -1,0 +1,122 @@
+"""What a simulated person knows of the world: the static map plus the unmapped obstacles they
+have seen, and shortest paths on that private map.
+
+A person sees obstacles in the camera; the simulation has no image, so the laser scan stands in
+for it: scan points inside the camera's view (range and half-angle) that fall on cells which are
+free in the static map, and away from mapped walls, are counted per cell; once a cell has been
+seen on ``confirm_scans`` scans it is marked occupied in a *private copy* of the static map and
+the person's planner is rebuilt on it. Scans taken while the laser is degraded (noise region)
+are ignored: the camera image is not degraded by laser noise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from scipy.ndimage import distance_transform_edt
+
+from ocu_server.arena.occupancy import OCCUPIED, OccupancyMap
+from ocu_server.nav.costmap import StaticCostmap
+from ocu_server.nav.global_planner import GlobalPlanner
+from ocu_server.trial.types import ScanSnapshot
+
+F64Array = npt.NDArray[np.float64]
+
+_WALL_MARGIN_M = 0.15  # points this close to a mapped wall are the wall, not a new obstacle
+
+
+class PrivateMap:
+    """The static map plus the unmapped obstacles this person has noticed (world frame, m)."""
+
+    def __init__(self, static_map: OccupancyMap, view_range_m: float, view_half_angle: float,
+                 confirm_scans: int) -> None:
+        self.static_map = static_map
+        self.map = OccupancyMap(static_map.data.copy(), static_map.resolution,
+                                static_map.origin_x, static_map.origin_y)
+        self.view_range_m = view_range_m
+        self.view_half_angle = view_half_angle
+        self.confirm_scans = confirm_scans
+        free = static_map.data == 0
+        # distance (m) of each free cell to the nearest non-free cell of the static map
+        self._clearance = distance_transform_edt(free) * static_map.resolution
+        self._hits = np.zeros(static_map.data.shape, dtype=np.int16)
+        self._last_scan_t = -math.inf
+        self.marked_cells = 0
+
+    def observe(self, scan: ScanSnapshot | None, degraded: bool) -> bool:
+        """Look at a scan; True if new obstacle cells were marked (re-plan)."""
+        if scan is None or scan.t <= self._last_scan_t:
+            return False
+        self._last_scan_t = scan.t
+        if degraded:
+            return False
+        r = scan.ranges
+        angles = scan.angle_min + scan.angle_increment * np.arange(r.shape[0])
+        keep = (r < min(self.view_range_m, scan.range_max - 1e-6)) & (
+            np.abs(angles) <= self.view_half_angle)
+        if not keep.any():
+            return False
+        lp = scan.laser_pose
+        a = lp.theta + angles[keep]
+        x = lp.x + r[keep] * np.cos(a)
+        y = lp.y + r[keep] * np.sin(a)
+        ix, iy = self.static_map.world_to_cell(x, y)
+        ok = self.static_map.in_bounds(ix, iy)
+        ix, iy = ix[ok], iy[ok]
+        new = self._clearance[iy, ix] > _WALL_MARGIN_M
+        if not new.any():
+            return False
+        flat = np.unique(iy[new] * self.static_map.width + ix[new])
+        hits = self._hits.reshape(-1)
+        hits[flat] += 1
+        seen = flat[hits[flat] >= self.confirm_scans]
+        data = self.map.data.reshape(-1)
+        fresh = seen[data[seen] != OCCUPIED]
+        if fresh.size == 0:
+            return False
+        data[fresh] = OCCUPIED
+        self.marked_cells += int(fresh.size)
+        return True
+
+
+class Planners:
+    """Shortest safe paths on a (private) map, one cost-to-go field per purpose (e.g. the
+    route goal and a detour point) so alternating between them does not recompute fields."""
+
+    def __init__(self, world_map: OccupancyMap) -> None:
+        self.rebuild(world_map)
+
+    def rebuild(self, world_map: OccupancyMap) -> None:
+        """Rebuild the costmap (after new obstacles were marked); fields are recomputed lazily."""
+        self.costmap = StaticCostmap.from_map(world_map)
+        self._planners: dict[str, tuple[tuple[float, float] | None, GlobalPlanner, bool]] = {}
+
+    def plan(self, purpose: str, x0: float, y0: float, x1: float, y1: float) -> F64Array | None:
+        """Path (N, 2) from (x0, y0) to (x1, y1) (m), or None if there is none."""
+        entry = self._planners.get(purpose)
+        if entry is None:
+            entry = (None, GlobalPlanner(self.costmap), False)
+        goal, planner, ok = entry
+        if goal != (x1, y1):
+            ok = planner.set_goal(x1, y1)
+            goal = (x1, y1)
+        self._planners[purpose] = (goal, planner, ok)
+        return planner.plan(x0, y0) if ok else None
+
+    def cost_at(self, x: F64Array, y: F64Array) -> npt.NDArray[np.uint8]:
+        """Costmap cost (0..255) at world points; 255 off the map."""
+        ix, iy = self.costmap.world_to_cell(x, y)
+        h, w = self.costmap.height, self.costmap.width
+        ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        out = np.full(ix.shape, 255, dtype=np.uint8)
+        out[ok] = self.costmap.data[iy[ok], ix[ok]]
+        return out
+
+
+def path_length(path: F64Array | None) -> float:
+    """Length (m) of a polyline, inf for no path."""
+    if path is None or len(path) == 0:
+        return math.inf
+    return float(np.hypot(*np.diff(path, axis=0).T).sum()) if len(path) > 1 else 0.0

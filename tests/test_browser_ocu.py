@@ -1,0 +1,280 @@
+"""The browser OCU in real headless Chromium (Playwright): map, teleop, goals, LOA, alerts,
+camera. Every check reads the server's truth (REST / the in-process session) or canvas pixels.
+
+Screenshots of the main states go to ``test-artifacts/`` (one is copied to docs/screenshot.png).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from browser_fixture import ARTIFACTS, OcuPage, browser, ocu_factory, ocu_server
+
+__all__ = ["browser", "ocu_factory", "ocu_server"]  # the fixtures, re-exported for pytest
+
+Factory = Callable[..., OcuPage]
+DOCS_SCREENSHOT = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
+
+# Pixel classes of the map canvas (see web/js/mapview.js COLORS and the ROS map colours).
+COUNT_PIXELS = """
+(() => {
+  const c = document.getElementById("map");
+  const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+  let black = 0, red = 0, green = 0, white = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    const r = d[i], g = d[i + 1], b = d[i + 2];
+    if (r < 30 && g < 30 && b < 30) black++;
+    else if (r > 200 && g < 80 && b < 80) red++;
+    else if (g > 150 && r < 80 && b < 130) green++;
+    else if (r > 240 && g > 240 && b > 240) white++;
+  }
+  return { black, red, green, white };
+})()
+"""
+
+
+def _speed(s: dict[str, Any]) -> float:
+    return abs(float(s["velocity"]["v"]))
+
+
+def _moved(a: dict[str, Any], b: dict[str, Any]) -> float:
+    return math.hypot(b["pose"]["x"] - a["pose"]["x"], b["pose"]["y"] - a["pose"]["y"])
+
+
+def _teleop_mode_page(ocu_factory: Factory) -> tuple[OcuPage, dict[str, Any]]:
+    o = ocu_factory(arena="training", mode="teleop")
+    s0 = o.wait_state(lambda s: s["loa"] == "teleoperation", what="teleoperation LOA")
+    o.page.locator("#map").focus()
+    return o, s0
+
+
+def test_browser_page_loads_without_console_errors(ocu_factory: Factory) -> None:
+    o = ocu_factory(join=False)
+    o.page.wait_for_selector("#start-session option")
+    o.screenshot("ocu_start")
+    o.page.click("#join-btn")
+    o.wait_js("window.__ocu.state !== null")
+    o.wait_js("document.getElementById('conn').dataset.state === 'open'")
+    o.wait_js("document.getElementById('latency').textContent.endsWith(' ms')"
+              " && !document.getElementById('latency').textContent.startsWith('—')")
+    assert o.page.locator("#role-text").text_content() == "driver"
+    assert o.page.locator("#loa-value").text_content().strip() != "—"
+    o.page.wait_for_timeout(500)
+    o.screenshot("ocu_console")
+    assert o.console_errors == []
+
+
+def test_browser_map_shows_wall_and_laser_colours(ocu_factory: Factory) -> None:
+    o = ocu_factory()
+    o.wait_js("window.__ocu.map.map !== null && window.__ocu.map.scan && "
+              "window.__ocu.map.scan.n > 50")
+    o.page.wait_for_timeout(200)  # a frame or two of requestAnimationFrame
+    px = o.page.evaluate(COUNT_PIXELS)
+    assert px["black"] > 500, px   # walls
+    assert px["white"] > 5000, px  # free space
+    assert px["red"] > 50, px      # laser returns
+    # Each laser return is drawn where the wall is: the world -> screen transform agrees with
+    # the map's (a return's screen pixel lies within a few px of a black wall pixel).
+    near = o.page.evaluate("""
+(() => {
+  const m = window.__ocu.map, c = document.getElementById("map");
+  const off = m.map.img.getContext("2d");
+  let ok = 0, n = 0;
+  for (let i = 0; i < m.scan.n; i += 7) {
+    const x = m.scan.pts[2 * i], y = m.scan.pts[2 * i + 1];
+    const col = Math.floor((x - m.map.x0) / m.map.w * m.map.img.width);
+    const row = Math.floor((m.map.y0 + m.map.h - y) / m.map.h * m.map.img.height);
+    const d = off.getImageData(col - 2, row - 2, 5, 5).data;
+    let wall = false;
+    for (let k = 0; k < d.length; k += 4) if (d[k] < 30) wall = true;
+    n++; if (wall) ok++;
+  }
+  return [ok, n];
+})()""")
+    assert near[1] > 5 and near[0] >= 0.9 * near[1], near
+
+
+def test_browser_arrow_up_drives_and_release_stops(ocu_factory: Factory) -> None:
+    o, s0 = _teleop_mode_page(ocu_factory)
+    o.page.keyboard.down("ArrowUp")
+    moving = o.wait_state(lambda s: s["velocity"]["v"] > 0.15, what="robot moving forward")
+    before = o.rest_state()  # sim time just before the release
+    o.page.keyboard.up("ArrowUp")
+    stopped = o.wait_state(lambda s: _speed(s) < 1e-3 and s["cmd"]["v"] == 0.0,
+                           what="robot stopped after key-up")
+    assert stopped["t"] - before["t"] <= 0.6 + 1e-6, (before["t"], stopped["t"])
+    assert _moved(s0, moving) > 0.01
+    assert _moved(s0, stopped) > 0.05
+    # Forward means along the heading (the training start faces +y).
+    assert stopped["pose"]["y"] > s0["pose"]["y"] + 0.05
+    # It stays stopped: no command leaks after the release.
+    o.page.wait_for_timeout(400)
+    later = o.rest_state()
+    assert _speed(later) < 1e-3
+    assert _moved(stopped, later) < 1e-3
+
+
+def test_browser_blur_stops_robot(ocu_factory: Factory) -> None:
+    o, _ = _teleop_mode_page(ocu_factory)
+    o.page.keyboard.down("ArrowUp")
+    o.wait_state(lambda s: s["velocity"]["v"] > 0.15, what="robot moving forward")
+    o.page.evaluate("window.dispatchEvent(new Event('blur'))")
+    stopped = o.wait_state(lambda s: _speed(s) < 1e-3 and s["cmd"]["v"] == 0.0,
+                           what="robot stopped after window blur")
+    assert o.page.evaluate("window.__ocu.teleop.held.size") == 0
+    o.page.wait_for_timeout(400)
+    assert _moved(stopped, o.rest_state()) < 1e-3
+    o.page.keyboard.up("ArrowUp")
+
+
+def test_browser_click_drag_sets_goal_with_heading_and_path(ocu_factory: Factory) -> None:
+    o = ocu_factory(arena="training", mode="hi")
+    o.wait_js("window.__ocu.map.map !== null")
+    gx, gy = 2.4, 6.0  # free space near waypoint B of the training arena
+    heading = math.radians(135.0)
+    box = o.page.locator("#map").bounding_box()
+    sx, sy = o.page.evaluate(f"window.__ocu.map.toScreen({gx}, {gy})")
+    x0, y0 = box["x"] + sx, box["y"] + sy
+    length = 80.0
+    x1, y1 = x0 + length * math.cos(heading), y0 - length * math.sin(heading)
+    o.page.mouse.move(x0, y0)
+    o.page.mouse.down()
+    o.page.mouse.move((x0 + x1) / 2, (y0 + y1) / 2, steps=4)
+    o.page.mouse.move(x1, y1, steps=4)
+    o.screenshot("ocu_goal_drag")
+    o.page.mouse.up()
+    scale = o.page.evaluate("window.__ocu.map.view.scale")  # px per m
+    s = o.wait_state(lambda s: s["goal"] is not None and len(s["path"]["points"]) >= 2,
+                     what="goal and global path")
+    assert abs(s["goal"]["x"] - gx) < 2.0 / scale and abs(s["goal"]["y"] - gy) < 2.0 / scale
+    assert abs(math.remainder(s["goal"]["theta"] - heading, 2 * math.pi)) < 0.03
+    assert s["goal_status"] == "active"
+    o.wait_js("document.getElementById('st-goal').textContent === 'active'")
+    o.wait_js("window.__ocu.map.path.length >= 2")
+    o.page.wait_for_timeout(200)
+    px = o.page.evaluate(COUNT_PIXELS)
+    assert px["green"] > 40, px  # the path is drawn
+    o.screenshot("ocu_goal_path")
+
+
+def _press_pad(o: OcuPage, button: int) -> None:
+    o.page.evaluate(f"window.__pad.buttons[{button}].pressed = true; "
+                    f"window.__pad.buttons[{button}].value = 1")
+    o.page.wait_for_timeout(150)  # at least two 20 Hz polls
+    o.page.evaluate(f"window.__pad.buttons[{button}].pressed = false; "
+                    f"window.__pad.buttons[{button}].value = 0")
+    o.page.wait_for_timeout(100)
+
+
+def test_browser_gamepad_buttons_switch_loa_and_alert(ocu_factory: Factory) -> None:
+    o = ocu_factory(arena="training", mode="hi")
+    o.wait_state(lambda s: s["loa"] == "teleoperation", what="teleoperation at start")
+    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.4, y: 6.0, theta: 1.57})")
+    o.wait_state(lambda s: s["goal_status"] == "active", what="goal active")
+    tones_before = len(o.page.evaluate("window.__audio.tones"))
+    _press_pad(o, 0)  # A = autonomy
+    o.wait_state(lambda s: s["loa"] == "autonomy", what="LOA autonomy after gamepad A")
+    # The alert: a visible notification naming the LOA and the initiator, the tone, then speech.
+    toast = o.page.locator(".toast[data-loa=autonomy]").first
+    toast.wait_for(timeout=5000)
+    text = toast.text_content() or ""
+    assert "AUTONOMY" in text and "operator" in text
+    assert o.page.locator("#loa-value").text_content() == "autonomy"
+    o.wait_js("window.__speech.some((u) => u.text === 'autonomy')", timeout=5)
+    tones = o.page.evaluate("window.__audio.tones")
+    assert len(tones) > tones_before
+    speech_t = o.page.evaluate("window.__speech.find((u) => u.text === 'autonomy').t")
+    assert speech_t - tones[-1] >= 1000.0  # speech comes ~1.2 s after the tone
+    o.screenshot("ocu_loa_alert")
+    _press_pad(o, 3)  # Y = teleoperation
+    o.wait_state(lambda s: s["loa"] == "teleoperation", what="LOA teleoperation after Y")
+    o.wait_js("window.__speech.some((u) => u.text === 'teleoperation')", timeout=5)
+    _press_pad(o, 4)  # LB = stop
+    o.wait_state(lambda s: s["loa"] == "stop", what="LOA stop after LB")
+    o.wait_js("window.__speech.some((u) => u.text === 'stopped')", timeout=5)
+    o.wait_js("document.getElementById('loa-value').textContent === 'STOPPED'")
+    assert o.page.locator("#loa-indicator").get_attribute("data-loa") == "stop"
+
+
+def test_browser_gamepad_stick_drives(ocu_factory: Factory) -> None:
+    o, s0 = _teleop_mode_page(ocu_factory)
+    o.page.evaluate("window.__pad.axes[1] = 0.1")  # inside the deadzone: nothing
+    o.page.wait_for_timeout(300)
+    assert _speed(o.rest_state()) < 1e-3
+    o.page.evaluate("window.__pad.axes[1] = -1.0")  # stick forward
+    o.wait_state(lambda s: s["velocity"]["v"] > 0.15, what="moving with the stick")
+    o.page.evaluate("window.__pad.axes[1] = 0.0")
+    stopped = o.wait_state(lambda s: _speed(s) < 1e-3, what="stopped when the stick is released")
+    assert stopped["pose"]["y"] > s0["pose"]["y"] + 0.05
+
+
+def test_browser_task_prompt_answer(ocu_factory: Factory) -> None:
+    o = ocu_factory(arena="training", mode="hi")
+    session = o.session()
+    loop = session._task.get_loop()
+    loop.call_soon_threadsafe(session.trial.trigger_task, "mental_rotation")
+    o.page.locator("#task:not([hidden])").wait_for(timeout=10000)
+    o.screenshot("ocu_task")
+    o.page.locator("#task-choices button", has_text="same").click()
+    end = time.monotonic() + 10
+    while time.monotonic() < end and not session.trial.tasks.history:
+        time.sleep(0.05)
+    hist = session.trial.tasks.history
+    assert hist and hist[-1].answers and hist[-1].answers[-1]["answer"] == "same"
+    assert o.page.locator("#task").is_hidden()
+
+
+def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
+    o = ocu_factory(arena="training", mode="teleop")
+    o.wait_js("document.getElementById('role-text').textContent === 'driver'")
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800})
+    try:
+        from browser_fixture import INIT_SCRIPT, camera_off_route
+
+        ctx.add_init_script(INIT_SCRIPT)
+        p2 = ctx.new_page()
+        p2.route("**/api/sessions/*/camera", camera_off_route)
+        p2.goto(f"{o.server.url}/?session={o.session_id}")
+        p2.wait_for_function(f"document.getElementById('start-session').value === "
+                             f"{o.session_id!r}")
+        p2.click("#join-btn")
+        p2.wait_for_function("document.getElementById('role-text').textContent === 'observer'")
+        p2.click("#takeover-btn")
+        p2.wait_for_function("document.getElementById('role-text').textContent === 'driver'")
+        o.wait_js("document.getElementById('role-text').textContent === 'observer'")
+    finally:
+        ctx.close()
+
+
+def test_browser_camera_iframe_connects(ocu_factory: Factory) -> None:
+    o = ocu_factory(arena="usar_office", mode="mi", camera=True)
+    o.wait_js("document.getElementById('camera').src.startsWith('http')", timeout=30)
+    service = o.server.app.state.camera
+    end = time.monotonic() + 60
+    while time.monotonic() < end and service.clients(o.session_id) < 1:
+        time.sleep(0.1)
+    assert service.clients(o.session_id) >= 1, "the camera iframe never connected to viser"
+    src = o.page.evaluate("document.getElementById('camera').src")
+    assert f":{service.port_for(o.session_id)}/" in src
+    # A click into the camera view must not keep the keyboard focus there.
+    o.page.locator("#camera").click()
+    o.wait_js("document.activeElement !== document.getElementById('camera')", timeout=5)
+    # Give the (software-rendered) scene time to draw; dismiss viser's software-GL notice.
+    frame = o.page.frame_locator("#camera")
+    try:
+        frame.locator("button.mantine-Notification-closeButton, "
+                      "[class*=Notification] button").first.click(timeout=8000)
+    except Exception:
+        pass
+    o.page.locator("#map").focus()
+    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.25, y: 3.8, theta: 1.5708})")
+    o.wait_state(lambda s: len(s["path"]["points"]) >= 2, what="a path in usar_office")
+    o.page.wait_for_timeout(4000)
+    shot = o.screenshot("ocu_camera")
+    shutil.copyfile(shot, DOCS_SCREENSHOT)
+    assert (ARTIFACTS / "ocu_camera.png").stat().st_size > 10_000
