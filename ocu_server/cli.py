@@ -175,15 +175,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_serve(sub)
     _add_run(sub)
     _add_arenas(sub)
+    from ocu_server.experiment.cli import add_study_commands
+
+    add_study_commands(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from ocu_server.experiment.cli import StudyCliError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         rc = args.func(args)
-    except CliError as exc:
+    except (CliError, StudyCliError) as exc:
         print(f"ocu-sim: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

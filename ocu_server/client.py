@@ -55,7 +55,8 @@ def ws_url(base_url: str, session_id: str, role: str | None = None) -> str:
     if scheme not in ("ws", "wss"):
         raise ValueError(f"base_url must be http(s):// or ws(s)://, got {base_url!r}")
     query = f"role={role}" if role else ""
-    return urlunsplit((scheme, parts.netloc, f"/ws/sessions/{session_id}", query, ""))
+    prefix = parts.path.rstrip("/")  # a server mounted under a path (reverse proxy)
+    return urlunsplit((scheme, parts.netloc, f"{prefix}/ws/sessions/{session_id}", query, ""))
 
 
 class OcuClient:

@@ -108,7 +108,8 @@ def ocu_server() -> Iterator[LiveServer]:
     """A real OCU server with the camera endpoint installed (cameras start on demand)."""
     _require_browser()
     server = LiveServer(test_settings(arena="training", mode="mi"))
-    install_camera(server.app, enabled=True)
+    if getattr(server.app.state, "camera", None) is None:  # create_app normally installs it
+        install_camera(server.app, enabled=True)
     server.start()
     try:
         yield server
@@ -209,6 +210,7 @@ def ocu_factory(browser: Any, ocu_server: LiveServer) -> Iterator[Callable[..., 
         return o
 
     yield make
+    errors: list[str] = []
     for o in opened:
         try:
             o.page.keyboard.up("ArrowUp")
@@ -217,3 +219,5 @@ def ocu_factory(browser: Any, ocu_server: LiveServer) -> Iterator[Callable[..., 
             if ocu_server.app.state.camera is not None:
                 ocu_server.app.state.camera.close(o.session_id)
             ocu_server.delete_session(o.session_id)
+        errors.extend(o.console_errors)
+    assert errors == [], f"console errors on the OCU page: {errors}"

@@ -54,6 +54,11 @@ class LiveServer:
     def app(self) -> Any:
         return self.server.config.app
 
+    def call(self, coro: Coroutine[Any, Any, T], timeout: float = 30.0) -> T:
+        """Run a coroutine on the server's own event loop (from the test thread)."""
+        loop: asyncio.AbstractEventLoop = self.app.state.loop
+        return asyncio.run_coroutine_threadsafe(coro, loop).result(timeout)
+
     def http(self) -> httpx.Client:
         return httpx.Client(base_url=self.url, timeout=30.0)
 

@@ -13,7 +13,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
 from browser_fixture import ARTIFACTS, OcuPage, browser, ocu_factory, ocu_server
+
+from ocu_server.tasks.prompts import attach_task_content
 
 __all__ = ["browser", "ocu_factory", "ocu_server"]  # the fixtures, re-exported for pytest
 
@@ -55,7 +58,7 @@ def _teleop_mode_page(ocu_factory: Factory) -> tuple[OcuPage, dict[str, Any]]:
 
 def test_browser_page_loads_without_console_errors(ocu_factory: Factory) -> None:
     o = ocu_factory(join=False)
-    o.page.wait_for_selector("#start-session option")
+    o.page.wait_for_selector("#start-session option", state="attached")
     o.screenshot("ocu_start")
     o.page.click("#join-btn")
     o.wait_js("window.__ocu.state !== null")
@@ -109,9 +112,10 @@ def test_browser_arrow_up_drives_and_release_stops(ocu_factory: Factory) -> None
                            what="robot stopped after key-up")
     assert stopped["t"] - before["t"] <= 0.6 + 1e-6, (before["t"], stopped["t"])
     assert _moved(s0, moving) > 0.01
-    assert _moved(s0, stopped) > 0.05
+    # Reaching 0.15 m/s at 0.5 m/s^2 and braking at 1 m/s^2 covers at least 0.034 m.
+    assert _moved(s0, stopped) > 0.03
     # Forward means along the heading (the training start faces +y).
-    assert stopped["pose"]["y"] > s0["pose"]["y"] + 0.05
+    assert stopped["pose"]["y"] > s0["pose"]["y"] + 0.03
     # It stays stopped: no command leaks after the release.
     o.page.wait_for_timeout(400)
     later = o.rest_state()
@@ -135,7 +139,7 @@ def test_browser_blur_stops_robot(ocu_factory: Factory) -> None:
 def test_browser_click_drag_sets_goal_with_heading_and_path(ocu_factory: Factory) -> None:
     o = ocu_factory(arena="training", mode="hi")
     o.wait_js("window.__ocu.map.map !== null")
-    gx, gy = 2.4, 6.0  # free space near waypoint B of the training arena
+    gx, gy = 2.4, 7.0  # waypoint B of the training arena
     heading = math.radians(135.0)
     box = o.page.locator("#map").bounding_box()
     sx, sy = o.page.evaluate(f"window.__ocu.map.toScreen({gx}, {gy})")
@@ -174,7 +178,7 @@ def _press_pad(o: OcuPage, button: int) -> None:
 def test_browser_gamepad_buttons_switch_loa_and_alert(ocu_factory: Factory) -> None:
     o = ocu_factory(arena="training", mode="hi")
     o.wait_state(lambda s: s["loa"] == "teleoperation", what="teleoperation at start")
-    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.4, y: 6.0, theta: 1.57})")
+    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.4, y: 7.0, theta: 1.57})")
     o.wait_state(lambda s: s["goal_status"] == "active", what="goal active")
     tones_before = len(o.page.evaluate("window.__audio.tones"))
     _press_pad(o, 0)  # A = autonomy
@@ -210,22 +214,42 @@ def test_browser_gamepad_stick_drives(ocu_factory: Factory) -> None:
     o.wait_state(lambda s: s["velocity"]["v"] > 0.15, what="moving with the stick")
     o.page.evaluate("window.__pad.axes[1] = 0.0")
     stopped = o.wait_state(lambda s: _speed(s) < 1e-3, what="stopped when the stick is released")
-    assert stopped["pose"]["y"] > s0["pose"]["y"] + 0.05
+    assert stopped["pose"]["y"] > s0["pose"]["y"] + 0.03  # >= 0.034 m, see above
 
 
-def test_browser_task_prompt_answer(ocu_factory: Factory) -> None:
+@pytest.mark.parametrize("cards", [False, True], ids=["generic", "card_series"])
+def test_browser_task_prompt_answer(ocu_factory: Factory, cards: bool) -> None:
     o = ocu_factory(arena="training", mode="hi")
     session = o.session()
-    loop = session._task.get_loop()
-    loop.call_soon_threadsafe(session.trial.trigger_task, "mental_rotation")
+    trial = session.trial
+    original_step = trial.step
+
+    def step_then_trigger(inp: Any) -> Any:
+        # The experimenter's trigger, made inside the tick: Trial.step starts a fresh event
+        # list, so an event emitted between two ticks would not be published.
+        events = original_step(inp)
+        trial.step = original_step
+        if cards:
+            attach_task_content(trial)  # the mental-rotation series of the experiments layer
+        trial.trigger_task("mental_rotation")
+        return events
+
+    session._task.get_loop().call_soon_threadsafe(setattr, trial, "step", step_then_trigger)
     o.page.locator("#task:not([hidden])").wait_for(timeout=10000)
-    o.screenshot("ocu_task")
-    o.page.locator("#task-choices button", has_text="same").click()
+    o.screenshot("ocu_task_cards" if cards else "ocu_task")
+    prompt = o.page.evaluate("window.__ocu.task.current")
+    series = (prompt.get("content") or {}).get("cards")
+    assert bool(series) == cards
+    clicks = len(series) if series else 1
+    for _ in range(clicks):  # a card series is answered card by card
+        o.page.locator("#task-choices button", has_text="same").click()
     end = time.monotonic() + 10
-    while time.monotonic() < end and not session.trial.tasks.history:
+    while time.monotonic() < end and trial.tasks.history[-1].t_end is None:
         time.sleep(0.05)
-    hist = session.trial.tasks.history
-    assert hist and hist[-1].answers and hist[-1].answers[-1]["answer"] == "same"
+    done = trial.tasks.history[-1]
+    assert done.id == prompt["id"] and done.t_end is not None
+    assert len(done.answers) == clicks
+    assert all(a.get("answer", a.get("response")) == "same" for a in done.answers)
     assert o.page.locator("#task").is_hidden()
 
 
@@ -251,8 +275,19 @@ def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
         ctx.close()
 
 
+def test_browser_session_closed_is_shown_and_not_retried(ocu_factory: Factory) -> None:
+    o = ocu_factory(arena="training", mode="hi")
+    o.wait_js("document.getElementById('conn').dataset.state === 'open'")
+    o.server.delete_session(o.session_id)
+    o.wait_js("document.getElementById('conn-text').textContent.includes('session closed')")
+    assert o.page.locator("#conn").get_attribute("data-state") == "closed"
+    o.page.locator(".toast", has_text="Session ended").first.wait_for(timeout=5000)
+
+
 def test_browser_camera_iframe_connects(ocu_factory: Factory) -> None:
-    o = ocu_factory(arena="usar_office", mode="mi", camera=True)
+    o = ocu_factory(arena="usar_office", mode="autonomy", camera=True)
+    # Drive to office B meanwhile, ending up facing its victim (for the screenshot).
+    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.6, y: 4.3, theta: 0.656})")
     o.wait_js("document.getElementById('camera').src.startsWith('http')", timeout=30)
     service = o.server.app.state.camera
     end = time.monotonic() + 60
@@ -262,19 +297,16 @@ def test_browser_camera_iframe_connects(ocu_factory: Factory) -> None:
     src = o.page.evaluate("document.getElementById('camera').src")
     assert f":{service.port_for(o.session_id)}/" in src
     # A click into the camera view must not keep the keyboard focus there.
-    o.page.locator("#camera").click()
+    o.page.locator("#camera").click(position={"x": 60, "y": 40})
     o.wait_js("document.activeElement !== document.getElementById('camera')", timeout=5)
-    # Give the (software-rendered) scene time to draw; dismiss viser's software-GL notice.
-    frame = o.page.frame_locator("#camera")
-    try:
-        frame.locator("button.mantine-Notification-closeButton, "
-                      "[class*=Notification] button").first.click(timeout=8000)
-    except Exception:
-        pass
     o.page.locator("#map").focus()
-    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.25, y: 3.8, theta: 1.5708})")
-    o.wait_state(lambda s: len(s["path"]["points"]) >= 2, what="a path in usar_office")
-    o.page.wait_for_timeout(4000)
+    # Hide viser's "software WebGL" notice (shown by headless Chromium only) in the screenshot.
+    cam_frame = next(f for f in o.page.frames if f.url.startswith(src.split("?")[0]))
+    cam_frame.evaluate("""() => { const s = document.createElement("style");
+        s.textContent = ".mantine-Notifications-root { display: none !important; }";
+        document.head.appendChild(s); }""")
+    o.wait_state(lambda s: s["goal_status"] == "succeeded", timeout=40, what="arrival in B")
+    o.page.wait_for_timeout(2000)  # the software renderer draws the view of the victim
     shot = o.screenshot("ocu_camera")
     shutil.copyfile(shot, DOCS_SCREENSHOT)
     assert (ARTIFACTS / "ocu_camera.png").stat().st_size > 10_000

@@ -116,3 +116,15 @@ def test_local_costmap_ignores_far_and_max_range_points() -> None:
     local.update(pose, ranges, LASER_ANGLES, MOUNT)
     assert local.obstacles.sum() == 1
     assert local.costmap.cost_at(0.86, 0.0)[()] == LETHAL
+
+
+def test_footprint_clearing_removes_marks_under_the_robot() -> None:
+    pose = Pose2D(0.0, 0.0, 0.3)
+    ranges = np.full(LASER_ANGLES.shape, 30.0)
+    ranges[[540, 100, 980]] = [0.2, 0.1, 1.5]  # two noisy readings inside the footprint
+    local = LocalCostmap(CostmapConfig())
+    local.update(pose, ranges, LASER_ANGLES, MOUNT)
+    assert local.obstacles.sum() == 1  # only the 1.5 m reading survives
+    keep = LocalCostmap(CostmapConfig(footprint_clearing_enabled=False))
+    keep.update(pose, ranges, LASER_ANGLES, MOUNT)
+    assert keep.obstacles.sum() == 3

@@ -173,3 +173,26 @@ def test_batched_rollouts_equal_single_ones() -> None:
     # a straight rollout ends at v * (n - 1) * sim_time / n, as the original's last point
     one = dwa._evaluate(pose, np.array([0.2]), np.array([0.0]), cm, cells, rem)
     assert one.x_end[0] - pose.x == pytest.approx(0.2 * 11 / 12 * 1.5 * math.cos(0.1))
+
+
+def test_robot_in_contact_can_drive_away() -> None:
+    dwa = DwaPlanner()
+    pose = Pose2D(0.1 + 0.215, 1.5, 0.0)  # rear edge 1.5 cm into the wall cells behind it
+    assert footprint_hits(CORRIDOR, pose)
+    cmd, valid, dbg = dwa.compute(pose, 0.0, 0.0, line(pose.x, 6.0), COSTMAP)
+    assert valid and dbg.state == "moving" and cmd.v == pytest.approx(0.1)
+
+
+def test_blocked_escape_gives_no_command_unless_configured() -> None:
+    # a 0.56 m wide pocket, walls 0.3 m ahead and 0.27 m behind the centre: nothing can move
+    m = box_map(6.0, 3.0, [(1.0, 0.0, 4.0, 1.22), (1.0, 1.78, 4.0, 3.0), (3.8, 0.0, 4.0, 3.0),
+                           (3.0, 0.0, 3.23, 3.0)])
+    cm = StaticCostmap.from_map(m)
+    pose = Pose2D(3.5, 1.5, 0.0)
+    assert not footprint_hits(m, pose)
+    dwa = DwaPlanner()
+    cmd, valid, dbg = dwa.compute(pose, 0.0, 0.0, line(3.5, 3.75), cm)
+    assert not valid and dbg.state == "no_valid" and cmd.v == 0.0 and not dwa.escaping
+    original = DwaPlanner(DwaConfig(escape_through_obstacles=True))
+    cmd, valid, dbg = original.compute(pose, 0.0, 0.0, line(3.5, 3.75), cm)
+    assert valid and dbg.state == "escape" and cmd.v == pytest.approx(-0.1)

@@ -131,3 +131,15 @@ def test_config_is_validated() -> None:
         GlobalPlannerConfig(plan_resolution=-1.0)
     with pytest.raises(ValidationError):
         GlobalPlannerConfig(bogus=1)  # type: ignore[call-arg]
+
+
+def test_point_to_point_path_planner() -> None:
+    from ocu_server.nav.planning import PathPlanner
+
+    m = box_map(6.0, 4.0, [(2.95, 0.0, 3.05, 3.0)])
+    pp = PathPlanner(m)
+    a = pp.plan(1.0, 1.0, 5.0, 1.0)
+    b = pp.plan(1.2, 1.0, 5.0, 1.0)  # same goal: cached potential
+    assert a is not None and b is not None and a[-1] == pytest.approx([5.0, 1.0])
+    assert pp.plan(1.0, 1.0, 3.0, 1.0) is None and pp.reason == "goal in an obstacle"
+    assert pp.plan(1.0, 1.0, 3.0, 1.0) is None and pp.reason == "goal in an obstacle"

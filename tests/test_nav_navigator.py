@@ -72,8 +72,31 @@ def test_aborts_at_once_on_unreachable_or_invalid_goals() -> None:
     # without a known pose the reachability is checked on the first update
     fresh = Navigator(walled, expert_config())
     assert fresh.set_goal(Pose2D(4.5, 2.0)) == GoalStatus.ACTIVE and fresh.path is None
-    fresh.update(0.0, start, 0.0, 0.0)
-    assert fresh.path is None and fresh.last_debug.state == "no_path"
+    assert fresh.update(0.0, start, 0.0, 0.0).v == 0.0
+    assert fresh.status == GoalStatus.ABORTED and "no path" in fresh.status_reason
+    ok = Navigator(walled, expert_config())
+    assert ok.set_goal(Pose2D(2.5, 2.0)) == GoalStatus.ACTIVE
+    assert ok.update(0.0, start, 0.0, 0.0).v > 0.0 and ok.path is not None
+
+
+def test_resuming_after_a_pause_replans_from_the_new_pose() -> None:
+    """The trial only updates the autonomy while it is in control: after a teleop spell the
+    robot is elsewhere, the patience clocks restart and the path starts at the robot."""
+    cfg = autonomy_config().model_copy(update={"oscillation_timeout": 3.0})
+    nav = Navigator(MAZE, cfg)
+    start = Pose2D(1.0, 1.0, 0.0)
+    nav.set_goal(Pose2D(5.0, 1.0, 0.0), start)
+    nav.update(0.0, start, 0.0, 0.0)
+    moved = Pose2D(2.0, 1.2, 0.0)
+    nav.update(30.0, moved, 0.0, 0.0)  # 30 s later, after standing still elsewhere
+    assert nav.status == GoalStatus.ACTIVE and nav.recoveries == 0
+    assert nav.path is not None and nav.path[0] == pytest.approx([2.0, 1.2])
+    assert nav.last_command.v > 0.0
+    # laser offset given as the trial does: (mount_x, mount_y)
+    ranges = np.full(1081, 30.0)
+    nav.update(30.1, moved, 0.1, 0.0, (ranges, np.deg2rad(np.arange(-135, 135.01, 0.25)),
+                                        (-0.15, 0.0)))
+    assert nav.status == GoalStatus.ACTIVE
 
 
 def test_blocked_corridor_recovers_then_aborts() -> None:

@@ -10,10 +10,12 @@ import io
 import json
 import math
 import time
+from collections.abc import Callable
 
 import httpx
 import pytest
 from PIL import Image
+from server_fixture import LiveServer, live_server, run  # tests/ is on sys.path (no __init__)
 from websockets.asyncio.client import connect as ws_connect
 from websockets.exceptions import ConnectionClosed
 
@@ -23,24 +25,20 @@ from ocu_server.api.protocol import (
     GoalStatusMessage,
     LoaChangedMessage,
     RoleMessage,
+    ServerMessage,
     StateMessage,
 )
 from ocu_server.client import OcuClient, OcuClientError
 
-try:  # tests/ on sys.path (pytest's default rootdir-less import mode) ...
-    from server_fixture import LiveServer, live_server, run
-except ImportError:  # ... or tests/ as a package
-    from tests.server_fixture import LiveServer, live_server, run  # type: ignore[no-redef]
-
 __all__ = ["live_server"]  # the fixture, re-exported for pytest
 
 
-def _is_error(code: str) -> object:
+def _is_error(code: str) -> Callable[[ServerMessage], bool]:
     return lambda m: isinstance(m, ErrorMessage) and m.code == code
 
 
 async def _error(c: OcuClient, code: str, timeout: float = 5.0) -> ErrorMessage:
-    m = await c.wait_for(_is_error(code), timeout)  # type: ignore[arg-type]
+    m = await c.wait_for(_is_error(code), timeout)
     assert isinstance(m, ErrorMessage)
     return m
 
@@ -86,6 +84,8 @@ def test_server_rest_endpoints(live_server: LiveServer) -> None:
         assert h.delete(f"/api/sessions/{body['id']}").status_code == 404
         assert h.get("/api/sessions/nope").status_code == 404
         assert h.post("/api/sessions", json={"arena": "no_such_arena"}).status_code == 404
+        for path in ("/etc", "../arenas/sim_maze", "arenas/sim_maze/scenario.yaml"):
+            assert h.post("/api/sessions", json={"arena": path}).status_code == 404  # names only
         assert h.post("/api/sessions", json={"mode": "warp"}).status_code == 422
         assert h.post("/api/sessions", json={"seed": -1}).status_code == 422
         assert h.get("/docs").status_code == 200
@@ -315,6 +315,29 @@ def test_server_loa_refusal_goes_back_to_the_requester(live_server: LiveServer) 
     live_server.delete_session(sid)
 
 
+def test_server_cancel_goal_and_async_iteration(live_server: LiveServer) -> None:
+    sid = live_server.create_session(arena="training", mode="hi", seed=5)
+
+    async def scenario() -> None:
+        async with await OcuClient.connect(live_server.url, sid) as c:
+            s0 = await c.next_state()
+            gx, gy = _nearby_free_goal(c, s0.pose.x, s0.pose.y)
+            await c.goal(gx, gy)
+            await c.cancel_goal()
+            statuses: list[str] = []
+            async for m in c:  # every server message, in arrival order
+                if isinstance(m, GoalStatusMessage):
+                    statuses.append(m.status)
+                if statuses[-1:] == ["cancelled"]:
+                    break
+            assert statuses == ["active", "cancelled"]
+            s = await c.next_state()
+            assert s.goal_status == "cancelled"
+
+    run(scenario())
+    live_server.delete_session(sid)
+
+
 # ------------------------------------------------------------------------------ lease
 def test_server_driver_lease_observers_and_take_over(live_server: LiveServer) -> None:
     sid = _new(live_server)
@@ -505,6 +528,36 @@ def test_server_failing_trial_is_isolated(live_server: LiveServer) -> None:
     run(scenario())
     live_server.delete_session(bad)
     live_server.delete_session(good)
+
+
+def test_server_adopted_trial_and_tick_listener(live_server: LiveServer) -> None:
+    """A prebuilt Trial runs as a session; a listener sees every tick, in order."""
+    from ocu_server.arena import load_arena
+    from ocu_server.trial import Trial, TrialConfig
+
+    arena = load_arena("training")
+    trial = Trial(arena, TrialConfig(mode="teleop", switcher="none"), seed=9)
+    manager = live_server.app.state.manager
+    session = live_server.call(manager.adopt(trial, arena, arena_name="training",
+                                             mode="teleop", switcher="none", seed=9,
+                                             session_id="adopted"))
+    ticks: list[int] = []
+    closed: list[str] = []
+    session.tick_listeners.append(lambda state, events: ticks.append(state.tick))
+    session.close_listeners.append(lambda s: closed.append(s.id))
+
+    async def scenario() -> None:
+        async with await OcuClient.connect(live_server.url, "adopted") as c:
+            assert c.hello.mode == "teleop"
+            assert c.hello.arena.name == "training"
+            for _ in range(5):
+                await c.next_state()
+
+    run(scenario())
+    live_server.delete_session("adopted")
+    assert closed == ["adopted"]
+    assert len(ticks) >= 5
+    assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
 
 
 # ------------------------------------------------------------------------------ origin

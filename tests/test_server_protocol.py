@@ -28,7 +28,8 @@ from ocu_server.trial.types import Event, ScanSnapshot
 def _code(text: str) -> str:
     with pytest.raises(ProtocolError) as info:
         parse_client_message(text)
-    return info.value.code
+    code: str = info.value.code
+    return code
 
 
 def test_server_protocol_valid_messages_parse() -> None:
@@ -233,3 +234,67 @@ def test_server_protocol_serve_arguments() -> None:
     assert server_url("::1", 8000) == "http://[::1]:8000/"
     assert ServerSettings().loopback
     assert not ServerSettings(host="0.0.0.0").loopback
+
+
+def test_server_protocol_client_ws_url() -> None:
+    from ocu_server.client import ws_url
+
+    assert ws_url("http://127.0.0.1:8000", "default") == "ws://127.0.0.1:8000/ws/sessions/default"
+    assert ws_url("https://lab.example/ocu/", "s1", role="observer") == \
+        "wss://lab.example/ocu/ws/sessions/s1?role=observer"
+    assert ws_url("ws://h:1", "x") == "ws://h:1/ws/sessions/x"
+    with pytest.raises(ValueError):
+        ws_url("ftp://h", "x")
+
+
+def test_server_protocol_encoded_trial_state_validates() -> None:
+    """Frames built without validation (model_construct) still satisfy the schema."""
+    from ocu_server.api.encode import state_message
+    from ocu_server.api.protocol import StateMessage
+    from ocu_server.arena import load_arena
+    from ocu_server.geometry import Twist2D
+    from ocu_server.trial import Trial, TrialConfig
+    from ocu_server.trial.types import OperatorInput
+
+    trial = Trial(load_arena("training"), TrialConfig(mode="mi"), seed=0)
+    trial.step(OperatorInput(goal=Pose2D(0.8, 2.0, 1.57)))
+    for _ in range(9):
+        trial.step(OperatorInput(teleop=Twist2D(0.1, 0.0)))
+    s = trial.snapshot()
+    assert s.scan is not None
+    msg = state_message(s, scan_msg(s.scan, 271), path_msg(s.path, s.path_version), 9)
+    text = msg.model_dump_json()
+    back = StateMessage.model_validate_json(text)
+    assert back.seq == s.tick == 10
+    assert back.t == pytest.approx(s.t)
+    assert back.pose.x == pytest.approx(s.pose.x, abs=1e-4)
+    assert back.loa == "teleoperation"
+    assert back.goal is not None
+    assert back.path is not None
+    assert back.scan is not None
+    assert back.ack == 9
+    assert json.loads(text)["mode"] == "mi"
+
+
+def test_server_protocol_sender_gives_up_on_a_stuck_client(monkeypatch: pytest.MonkeyPatch) -> None:
+    import asyncio
+
+    from ocu_server.api import session as session_mod
+    from ocu_server.api.session import CLOSE_TOO_SLOW, ClientConn
+
+    monkeypatch.setattr(session_mod, "SEND_TIMEOUT_S", 0.05)
+    closed: list[int] = []
+
+    async def stuck(_text: str) -> None:
+        await asyncio.sleep(3600)  # the client never reads: the write never completes
+
+    async def close(code: int, _reason: str) -> None:
+        closed.append(code)
+
+    async def scenario() -> None:
+        c = ClientConn("x", limit=4)
+        c.send("hello")
+        await asyncio.wait_for(c.run_sender(stuck, close), 5.0)
+
+    asyncio.run(scenario())
+    assert closed == [CLOSE_TOO_SLOW]

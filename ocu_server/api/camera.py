@@ -15,6 +15,7 @@ and the page shows the camera as off.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
 import logging
 import math
@@ -58,6 +59,7 @@ class CameraConfig(BaseModel):
     obstacle_height_m: float = Field(0.6, gt=0.0, le=5.0)  # unmapped boxes
     rate_hz: float = Field(20.0, gt=0.0, le=120.0)  # camera updates per second
     max_servers: int = Field(4, ge=1, le=64)  # at most this many sessions with a camera
+    first_port: int = Field(0, ge=0, le=65535)  # 0: any free port; else first_port + k
 
     @property
     def vfov_rad(self) -> float:
@@ -346,8 +348,10 @@ class CameraService:
         server limit is reached.
         """
         with self._lock:
+            for sid in [k for k, c in self._cams.items() if not c.thread.is_alive()]:
+                del self._cams[sid]  # its session ended; the thread stopped its server
             cam = self._cams.get(session_id)
-            if cam is not None and cam.thread.is_alive():
+            if cam is not None:
                 return cam.port
             found = self.lookup(session_id)
             if found is None:
@@ -365,8 +369,15 @@ class CameraService:
         except ImportError as exc:  # optional dependency
             raise RuntimeError("the camera view needs the 'viser' package") from exc
         host = self.host.strip("[]")
-        server = viser.ViserServer(host=host, port=free_port(host), verbose=False,
-                                   label=f"ocu-sim camera {session_id}")
+        if self.config.first_port:  # fixed ports (e.g. published by a container)
+            used = {c.port for c in self._cams.values()}
+            port = next(p for p in range(self.config.first_port, 65536) if p not in used)
+        else:
+            port = free_port(host)
+        # viser prints a banner unconditionally; the OCU server logs the port instead.
+        with contextlib.redirect_stdout(io.StringIO()):
+            server = viser.ViserServer(host=host, port=port, verbose=False,
+                                       label="robot camera")
         server.gui.configure_theme(dark_mode=True, show_logo=False, show_share_button=False)
         # The camera is a view, not a tool: tuck viser's control panel away (a small bar in the
         # bottom-right corner).

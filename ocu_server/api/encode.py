@@ -69,13 +69,20 @@ def jsonable(x: Any, _depth: int = 0) -> Any:
     return str(x)
 
 
+# Outgoing messages are built from our own typed values with ``model_construct`` (no validation):
+# building ~10 validated models per tick per session was a measurable share of the loop's time.
 def pose_msg(p: Pose2D) -> PoseMsg:
-    return PoseMsg(x=round(finite(p.x), 4), y=round(finite(p.y), 4),
-                   theta=round(finite(p.theta), 4))
+    return PoseMsg.model_construct(x=round(finite(float(p.x)), 4), y=round(finite(float(p.y)), 4),
+                                   theta=round(finite(float(p.theta)), 4))
 
 
 def twist_msg(c: Twist2D) -> TwistMsg:
-    return TwistMsg(v=round(finite(c.v), 4), w=round(finite(c.w), 4))
+    return TwistMsg.model_construct(v=round(finite(float(c.v)), 4), w=round(finite(float(c.w)), 4))
+
+
+def _text(x: Any) -> str:
+    """Enum values as their value (``Loa.AUTONOMY`` -> ``"autonomy"``)."""
+    return str(getattr(x, "value", x))
 
 
 def scan_msg(scan: ScanSnapshot, beams: int) -> ScanMsg:
@@ -86,9 +93,10 @@ def scan_msg(scan: ScanSnapshot, beams: int) -> ScanMsg:
     r = ranges[::stride]
     r = np.where(np.isfinite(r), np.minimum(r, scan.range_max), scan.range_max)
     cm: list[int] = np.rint(r * 100.0).astype(np.int32).tolist()
-    return ScanMsg(t=round(scan.t, 4), angle_min=round(scan.angle_min, 6),
-                   angle_increment=round(scan.angle_increment * stride, 8),
-                   range_max=scan.range_max, ranges=cm, pose=pose_msg(scan.laser_pose))
+    return ScanMsg.model_construct(
+        t=round(float(scan.t), 4), angle_min=round(float(scan.angle_min), 6),
+        angle_increment=round(float(scan.angle_increment) * stride, 8),
+        range_max=float(scan.range_max), ranges=cm, pose=pose_msg(scan.laser_pose))
 
 
 def path_msg(path: npt.NDArray[np.float64] | None, version: int) -> PathMsg:
@@ -102,20 +110,31 @@ def path_msg(path: npt.NDArray[np.float64] | None, version: int) -> PathMsg:
     return PathMsg(version=version, points=rounded)
 
 
+def switcher_json(raw: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The switcher decision as JSON-safe data (None when there is none)."""
+    out = jsonable(raw) if raw is not None else None
+    return out if isinstance(out, dict) else None
+
+
 def state_message(s: TrialState, scan: ScanMsg | None, path: PathMsg | None,
-                  ack: int | None) -> StateMessage:
-    """The ``state`` frame of one tick (``scan`` / ``path`` only when new)."""
-    switcher = jsonable(s.switcher) if s.switcher is not None else None
+                  ack: int | None, switcher: dict[str, Any] | bool | None = True
+                  ) -> StateMessage:
+    """The ``state`` frame of one tick (``scan`` / ``path`` only when new).
+
+    ``switcher``: the already converted decision (a cache), or True to convert ``s.switcher``.
+    """
+    sw = switcher_json(s.switcher) if switcher is True else switcher
     comms = ({k: float(v) for k, v in s.comms.items()} if s.comms is not None else None)
-    return StateMessage(
-        seq=s.tick, t=round(s.t, 4), pose=pose_msg(s.pose),
+    return StateMessage.model_construct(
+        type="state", seq=int(s.tick), t=round(float(s.t), 4), pose=pose_msg(s.pose),
         pose_estimate=pose_msg(s.pose_estimate), velocity=twist_msg(s.velocity),
         cmd=twist_msg(s.cmd),
         expert_cmd=twist_msg(s.expert_cmd) if s.expert_cmd is not None else None,
-        loa=s.loa, mode=s.mode, goal=pose_msg(s.goal) if s.goal is not None else None,
-        goal_status=s.goal_status, scan=scan, path=path,
-        error=round(finite(s.error), 5), error_ema=round(finite(s.error_ema), 5),
-        switcher=switcher if isinstance(switcher, dict) else None,
+        loa=_text(s.loa), mode=_text(s.mode),
+        goal=pose_msg(s.goal) if s.goal is not None else None,
+        goal_status=_text(s.goal_status), scan=scan, path=path,
+        error=round(finite(float(s.error)), 5), error_ema=round(finite(float(s.error_ema)), 5),
+        switcher=sw if isinstance(sw, dict) else None,
         collisions=int(s.collisions), in_contact=bool(s.in_contact),
         active_regions=list(s.active_regions), noise_active=bool(s.noise_active), comms=comms,
         route_index=int(s.route_index), completed=bool(s.completed), ack=ack,

@@ -5,9 +5,11 @@ from __future__ import annotations
 import asyncio
 import gc
 import uuid
+from typing import Any
 
 from ocu_server.api.session import Session, phase_for
 from ocu_server.api.settings import ServerSettings
+from ocu_server.trial import Trial
 
 
 class SessionLimitError(RuntimeError):
@@ -34,7 +36,7 @@ class SessionManager:
         duplicate id, :class:`SessionLimitError` when full.
         """
         from ocu_server.arena import load_arena
-        from ocu_server.trial import Trial, TrialConfig
+        from ocu_server.trial import TrialConfig
 
         async with self._lock:
             if len(self.sessions) >= self.settings.max_sessions:
@@ -50,17 +52,31 @@ class SessionManager:
                 return a, Trial(a, config, seed=seed)
 
             arena_obj, trial = await asyncio.to_thread(build)
-            period = (1.0 / self.settings.sim_rate_hz) / self.settings.time_scale
-            session = Session(sid, arena_obj, trial, self.settings, arena_name=arena, mode=mode,
-                              switcher=switcher, seed=seed,
-                              phase_s=phase_for(self._created, period))
-            self._created += 1
-            self.sessions[sid] = session
-            # The arena and Trial are long-lived: move them out of the collector's generations
-            # so full collections stay short (they pause every session's tick loop).
-            gc.freeze()
-            session.start()
-            return session
+            return self._add(sid, arena_obj, trial, arena, mode, switcher, seed)
+
+    async def adopt(self, trial: Trial, arena: Any, *, arena_name: str, mode: str,
+                    switcher: str, seed: int, session_id: str | None = None) -> Session:
+        """Run an already built Trial (e.g. a study's planned trial) as a new session."""
+        async with self._lock:
+            if len(self.sessions) >= self.settings.max_sessions:
+                raise SessionLimitError(f"at most {self.settings.max_sessions} sessions")
+            sid = session_id or uuid.uuid4().hex[:12]
+            if sid in self.sessions:
+                raise ValueError(f"session {sid!r} exists")
+            return self._add(sid, arena, trial, arena_name, mode, switcher, seed)
+
+    def _add(self, sid: str, arena: Any, trial: Trial, arena_name: str, mode: str,
+             switcher: str, seed: int) -> Session:
+        period = float(trial.dt) / self.settings.time_scale
+        session = Session(sid, arena, trial, self.settings, arena_name=arena_name, mode=mode,
+                          switcher=switcher, seed=seed, phase_s=phase_for(self._created, period))
+        self._created += 1
+        self.sessions[sid] = session
+        # The arena and Trial are long-lived: move them out of the collector's generations
+        # so full collections stay short (they pause every session's tick loop).
+        gc.freeze()
+        session.start()
+        return session
 
     async def delete(self, session_id: str) -> bool:
         """Stop and forget a session; False if unknown."""

@@ -34,6 +34,7 @@ def build_server(settings: ServerSettings, sock: socket.socket | None = None) ->
         log_level=settings.log_level, ws_max_size=settings.ws_max_size,
         # keep-alive pings: a vanished driver's lease is freed within ~15 s
         ws_ping_interval=5.0, ws_ping_timeout=10.0, lifespan="on", access_log=False,
+        ws_per_message_deflate=False,  # compressing ~2 KB frames costs more CPU than it saves
     )
     return uvicorn.Server(config)
 

@@ -31,6 +31,7 @@ from ocu_server.api.encode import (
     path_msg,
     scan_msg,
     state_message,
+    switcher_json,
 )
 from ocu_server.api.protocol import (
     ArenaMsg,
@@ -67,6 +68,7 @@ CLOSE_SESSION_GONE = 4410
 REFUSALS = {"loa_refused": "LOA request", "task_answer_refused": "task answer",
             "input_rejected": "input"}
 CLOSE_TOO_SLOW = 4008
+SEND_TIMEOUT_S = 10.0  # a frame not written by then: the client stopped reading
 
 SendText = Callable[[str], Awaitable[None]]
 CloseFn = Callable[[int, str], Awaitable[None]]
@@ -116,20 +118,28 @@ class ClientConn:
             self._wake.set()
 
     async def run_sender(self, send_text: SendText, close: CloseFn) -> None:
-        """Drain the outbox until closed or the socket fails."""
+        """Drain the outbox until closed or the socket fails.
+
+        A frame that cannot be written within ``SEND_TIMEOUT_S`` (a client that stopped
+        reading) closes the connection with 4008.
+        """
         try:
             while True:
                 while self._outbox:
                     text, droppable = self._outbox.popleft()
-                    await send_text(text)
+                    await asyncio.wait_for(send_text(text), SEND_TIMEOUT_S)
                     if droppable:
                         self.sent_states += 1
                 if self._close is not None:
                     with contextlib.suppress(Exception):
-                        await close(*self._close)
+                        await asyncio.wait_for(close(*self._close), 2.0)
                     return
                 self._wake.clear()
                 await self._wake.wait()
+        except TimeoutError:
+            self._close = (CLOSE_TOO_SLOW, "client too slow")
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(close(*self._close), 2.0)
         except Exception:  # the socket went away; the receive loop notices and detaches
             return
 
@@ -206,9 +216,17 @@ class Session:
         self._path: PathMsg | None = None
         self.latest: TrialState | None = None
         self._latest_msg: StateMessage | None = None
+        self._switcher_raw: dict[str, Any] | None = None
+        self._switcher_json: dict[str, Any] | None = None
         self._rng = np.random.default_rng(np.random.SeedSequence([seed, 0x0C0]))
         self._last_due = 0.0
         self._task: asyncio.Task[None] | None = None
+        # Hooks (e.g. a study recorder): called on the event loop after every tick with the
+        # snapshot and that tick's events. A listener that raises fails the session (a study
+        # must not go on silently without its record).
+        self.tick_listeners: list[Callable[[TrialState, list[Event]], None]] = []
+        # Called once when the session is stopped (DELETE or server shutdown).
+        self.close_listeners: list[Callable[[Session], None]] = []
 
     # ---------------------------------------------------------------------- lifecycle
     def start(self) -> None:
@@ -222,6 +240,11 @@ class Session:
             self._task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self._task
+        for fn in self.close_listeners:
+            try:
+                fn(self)
+            except Exception:
+                log.exception("close listener of session %s failed", self.id)
         for c in list(self.clients.values()):
             c.send(ErrorMessage(code="session_closed",
                                 message=f"session {self.id} was closed").model_dump_json())
@@ -255,6 +278,7 @@ class Session:
         except Exception as exc:  # one broken trial must not take the others down
             log.exception("session %s failed", self.id)
             self.failed = f"{type(exc).__name__}: {exc}"
+            self.closed = True  # refuse new clients (4404); REST still shows why until DELETE
             for c in list(self.clients.values()):
                 c.send(ErrorMessage(code="session_failed", message=self.failed).model_dump_json())
                 c.close_after_flush(1011, "session failed")
@@ -268,6 +292,8 @@ class Session:
         else:
             events = self.trial.step(inp)
         state = self.trial.snapshot()
+        for fn in self.tick_listeners:
+            fn(state, events)
         self._publish(state, events, action)
 
     # ---------------------------------------------------------------------- publishing
@@ -283,7 +309,15 @@ class Session:
             path = path_msg(state.path, state.path_version)
             self._last_path_version = state.path_version
             self._path = path
-        msg = state_message(state, scan, path, self._ack)
+        raw_sw = state.switcher
+        try:
+            same = raw_sw == self._switcher_raw  # the switcher runs at 5 Hz: mostly unchanged
+        except ValueError:  # arrays inside: compare failed, convert again
+            same = False
+        if not same:
+            self._switcher_raw = raw_sw
+            self._switcher_json = switcher_json(raw_sw)
+        msg = state_message(state, scan, path, self._ack, self._switcher_json)
         self._latest_msg = msg
         exclude = {k for k, v in (("scan", scan), ("path", path)) if v is None}
         frames: list[tuple[str, bool]] = [(msg.model_dump_json(exclude=exclude), True)]

@@ -23,6 +23,7 @@ import os
 import socket
 import sqlite3
 import time
+import uuid
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -205,8 +206,12 @@ def _now() -> str:
     return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
+_PROCESS_TOKEN = uuid.uuid4().hex[:12]
+"""Tells this process apart from a later one that reuses its pid (e.g. pid 1 in a container)."""
+
+
 def _owner() -> str:
-    return f"{os.getpid()}@{socket.gethostname()}"
+    return f"{os.getpid()}@{socket.gethostname()}#{_PROCESS_TOKEN}"
 
 
 def _pid_alive(pid: int) -> bool:
@@ -298,22 +303,24 @@ def _trial_from_row(r: Sequence[Any]) -> TrialRecord:
 
 # -- the store ------------------------------------------------------------------------------
 class Store:
-    """One experiment database. Thread use: one Store per thread (sqlite3 connections are not
-    shared across threads).
+    """One experiment database. Thread use: one Store per thread, or pass
+    ``check_same_thread=False`` and serialise the calls yourself (e.g. under the tick lock).
 
     ``path``: file path, None = :func:`default_db_path`, ``":memory:"`` for tests.
     On open, migrations are applied and orphaned ``running`` trials become ``incomplete``
     (their ids are in :attr:`recovered`).
     """
 
-    def __init__(self, path: str | Path | None = None, *, recover: bool = True) -> None:
+    def __init__(self, path: str | Path | None = None, *, recover: bool = True,
+                 check_same_thread: bool = True) -> None:
         p = default_db_path() if path is None else path
         if str(p) != ":memory:":
             Path(p).expanduser().parent.mkdir(parents=True, exist_ok=True)
             p = Path(p).expanduser()
         self.path = p
         try:
-            self.conn = sqlite3.connect(str(p), isolation_level=None, timeout=10.0)
+            self.conn = sqlite3.connect(str(p), isolation_level=None, timeout=10.0,
+                                        check_same_thread=check_same_thread)
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute("PRAGMA synchronous=NORMAL")
             self.conn.execute("PRAGMA foreign_keys=ON")
@@ -370,12 +377,15 @@ class Store:
         host = socket.gethostname()
         dead: list[int] = []
         for tid, owner, beat in rows:
-            pid_s, _, own_host = str(owner or "0@").partition("@")
+            pid_s, _, rest = str(owner or "0@").partition("@")
+            own_host, _, token = rest.partition("#")
+            pid = int(pid_s) if pid_s.isdigit() else 0
             if force:
                 gone = True
+            elif own_host == host and pid == os.getpid():
+                gone = token != _PROCESS_TOKEN  # our pid, but an earlier process's trial
             elif own_host == host:
-                pid = int(pid_s) if pid_s.isdigit() else 0
-                gone = pid != os.getpid() and not _pid_alive(pid)
+                gone = not _pid_alive(pid)
             else:
                 gone = beat is None or time.time() - float(beat) > STALE_HEARTBEAT_S
             if gone:
@@ -405,6 +415,13 @@ class Store:
         if row is None:
             known = ", ".join(s.name for s in self.list_studies()) or "none"
             raise StudyError("unknown_study", f"no study named {name!r} (known: {known})")
+        return StudyRecord(row[0], row[1], parse_study(json.loads(row[2])), row[3])
+
+    def get_study_by_id(self, study_id: int) -> StudyRecord:
+        row = self.conn.execute("SELECT id, name, definition_json, created_at FROM studies "
+                                "WHERE id = ?", (study_id,)).fetchone()
+        if row is None:
+            raise StudyError("unknown_study", f"no study with id {study_id}")
         return StudyRecord(row[0], row[1], parse_study(json.loads(row[2])), row[3])
 
     def list_studies(self) -> list[StudyRecord]:
@@ -480,10 +497,7 @@ class Store:
 
     @staticmethod
     def _slot_done(attempts: list[TrialRecord]) -> bool:
-        for a in attempts:
-            if a.status == "completed" and (a.kind != "training" or a.passed):
-                return True
-        return False
+        return any(a.status == "completed" and (a.kind != "training" or a.passed) for a in attempts)
 
     def next_trial(self, study: str, participant: str) -> TrialRecord | None:
         """The participant's next planned trial in the assigned order (None when done)."""
@@ -549,8 +563,9 @@ class Store:
         with self.transaction() as c:
             if tr.kind == "training" and status == "completed":
                 passed = self._training_passed(c, tr, sim_time_s)
-            c.execute("UPDATE trials SET status = ?, end_reason = ?, sim_time_s = ?, passed = ?, "
-                      "ended_at = ? WHERE id = ? AND status = 'running'",
+            c.execute("UPDATE trials SET status = ?, end_reason = ?, "
+                      "sim_time_s = COALESCE(?, sim_time_s), passed = ?, ended_at = ? "
+                      "WHERE id = ? AND status = 'running'",
                       (status, reason, sim_time_s, None if passed is None else int(passed),
                        _now(), trial_id))
             if tr.kind == "training" and not passed:
@@ -638,9 +653,9 @@ class Store:
                 c.executemany("INSERT INTO task_answers (trial_id, prompt_id, item_index, t, "
                               "response, answer_json, correct) VALUES (?, ?, ?, ?, ?, ?, ?)",
                               [(trial_id, *r) for r in task_answers])
-            c.execute("UPDATE trials SET heartbeat_at = ?, sim_time_s = ? WHERE id = ?",
-                      (time.time(), samples[-1][1] if samples else None, trial_id)
-                      if samples else (time.time(), None, trial_id))
+            last_t = samples[-1][1] if samples else None
+            c.execute("UPDATE trials SET heartbeat_at = ?, sim_time_s = COALESCE(?, sim_time_s) "
+                      "WHERE id = ?", (time.time(), last_t, trial_id))
 
     # -- questionnaires ------------------------------------------------------------------------
     def save_tlx(self, trial_id: int, answer: object) -> TlxScore:

@@ -123,6 +123,8 @@ class CostmapConfig(BaseModel):
     obstacle_range: float = Field(4.0, gt=0.0, le=30.0, description="max marking range (m)")
     raytrace_range: float = Field(4.0, gt=0.0, le=30.0, description="max clearing range (m)")
     use_static_layer: bool = Field(True, description="local costmap includes the static map")
+    footprint_clearing_enabled: bool = Field(
+        True, description="laser marks under the robot's footprint are cleared (ObstacleLayer)")
 
     @property
     def inscribed_radius(self) -> float:
@@ -370,7 +372,32 @@ class LocalCostmap:
             iy = np.floor((py - oy) / res).astype(np.intp)
             ok = (ix >= 0) & (ix < self.n) & (iy >= 0) & (iy < self.n)
             self._obstacles[iy[ok], ix[ok]] = True
+        if cfg.footprint_clearing_enabled:
+            self._clear_footprint(pose, ox, oy)
         return self._rebuild()
+
+    def _clear_footprint(self, pose: Pose2D, ox: float, oy: float) -> None:
+        """Unmark the cells whose centres lie inside the robot's footprint polygon."""
+        res = self.config.resolution
+        k = math.ceil(self.config.circumscribed_radius / res) + 1
+        cx, cy = math.floor((pose.x - ox) / res), math.floor((pose.y - oy) / res)
+        x0, x1 = max(cx - k, 0), min(cx + k + 1, self.n)
+        y0, y1 = max(cy - k, 0), min(cy + k + 1, self.n)
+        if x0 >= x1 or y0 >= y1:
+            return
+        gx = ox + (np.arange(x0, x1) + 0.5) * res - pose.x
+        gy = oy + (np.arange(y0, y1) + 0.5) * res - pose.y
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        fx = c * gx[None, :] + s * gy[:, None]  # robot frame
+        fy = -s * gx[None, :] + c * gy[:, None]
+        inside = np.ones(fx.shape, dtype=np.bool_)
+        poly = np.asarray(self.config.footprint, dtype=np.float64)
+        area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1)
+                             - np.roll(poly[:, 0], -1) * poly[:, 1]))
+        for (ax, ay), (bx, by) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+            cross = (bx - ax) * (fy - ay) - (by - ay) * (fx - ax)
+            inside &= cross * area2 >= 0.0  # convex footprint: same side of every edge
+        self._obstacles[y0:y1, x0:x1] &= ~inside
 
     def _rebuild(self) -> Costmap:
         cfg = self.config

@@ -9,21 +9,24 @@ Per control tick, from the robot's pose (world, m/rad) and current velocity (m/s
 - candidates: for each of ``vx_samples`` speeds, w = 0 and ``vtheta_samples - 1`` turn rates
   (as the original loop: min, min + dw, ..., max - dw); rotations in place at the
   ``vtheta_samples`` rates limited to ``|w| >= min_in_place_vel_theta``; an escape reverse at
-  ``escape_vel`` when nothing else is valid (which base_local_planner returns even if its
-  footprint hits something, and then stays in "escape" mode until the robot has moved 0.1 m or
-  turned 45 deg);
+  ``escape_vel`` when nothing else is valid, then "escape" mode (forward candidates skipped)
+  until the robot has moved 0.1 m or turned 45 deg. base_local_planner backs up even if the
+  reverse footprint hits something; that is ``escape_through_obstacles`` (default off: a
+  blocked reverse gives no valid command and ends escape mode);
 - each candidate is rolled out at constant velocity over ``sim_time`` (closed-form arcs) at the
   original step count ``int(max(|v| sim_time / sim_granularity, |w| / angular_sim_granularity)
   + 0.5)``, the points being t = 0, dt, ..., (n - 1) dt as in the original; all candidates are
   evaluated at once in numpy;
 - cost = pdist_scale * path_dist + gdist_scale * goal_dist + occdist_scale * occ_cost, with
   path_dist / goal_dist (cells) taken at the last point: the 4-connected (Manhattan) distance to
-  the nearest global-path cell / to the local goal cell (closed form; the original's breadth-first
-  map grid also routes around obstacles, ours does not — see the report), occ_cost = the highest
-  costmap cost under the centre or the footprint outline;
+  the nearest global-path cell / to the local goal cell (closed form, walking to the path then
+  along it, where the original runs a breadth-first search through the window's free cells),
+  occ_cost = the highest costmap cost under the centre or the footprint outline;
 - a point is a collision if the centre cell is inscribed/lethal/unknown, any footprint outline
-  cell is lethal/unknown, or a footprint point leaves the window. The outline is checked cell by
-  cell only where an obstacle is within the circumscribed radius (elsewhere it cannot hit).
+  cell is lethal/unknown, or a footprint point leaves the window; the current pose (t = 0) is
+  not checked (deviation: the original's check there can deadlock a robot in contact). The
+  outline is checked cell by cell only where an obstacle is within the circumscribed radius
+  (elsewhere it cannot hit).
 - rotations replace the best forward trajectory when their cost is not higher; among them the
   one whose ``heading_lookahead`` point is closest to the local goal wins, with the original's
   anti-oscillation flags (after two ticks turning one way, the other way is barred until the
@@ -85,6 +88,8 @@ class DwaConfig(BaseModel):
     occdist_scale: float = Field(0.02, ge=0.0)
     heading_lookahead: float = Field(0.325, ge=0.0, le=5.0, description="m")
     escape_vel: float = Field(-0.1, le=0.0, ge=-2.0, description="m/s")
+    escape_through_obstacles: bool = Field(
+        False, description="original behaviour: back up at escape_vel even if that collides")
     escape_reset_dist: float = Field(0.10, ge=0.0, description="m")
     escape_reset_theta: float = Field(math.pi / 4.0, ge=0.0, description="rad")
     oscillation_reset_dist: float = Field(0.05, ge=0.0, description="m")
@@ -157,6 +162,12 @@ class DwaPlanner:
         """Inflation parameters used to cost footprint points (set by the Navigator)."""
         self.reset()
 
+    def reset_escape(self) -> None:
+        """Leave escape mode and forget the anti-oscillation flags (after a recovery)."""
+        self.escaping = False
+        self.rotating_left = self.rotating_right = False
+        self.stuck_left = self.stuck_right = False
+
     def reset(self) -> None:
         """Forget the per-goal state (call on a new goal)."""
         self.xy_latched = False
@@ -226,6 +237,12 @@ class DwaPlanner:
                 occ_b = occ[band]
                 occ_b[unsure] = np.maximum(occ_b[unsure], fine.max(axis=1))
                 occ[band] = occ_b
+        # The first point is the robot's current pose: the original rejects every candidate
+        # when that footprint already touches an obstacle cell (contact, or a noisy mark next
+        # to the robot), which leaves only the blind escape reverse and can deadlock against a
+        # wall; here only the motion is checked, so the robot can drive out of contact.
+        if hit.shape[1] > 1:
+            hit[:, 0] = False
         collided = hit.any(axis=1)
         occ_cost = occ.max(axis=1)
         last = n - 1
@@ -450,9 +467,15 @@ class DwaPlanner:
             dbg.best_trajectory = np.column_stack([r.xs[best], r.ys[best], r.ths[best]])
             return Twist2D(bv, bw), True, dbg
 
-        # Nothing valid: back up slowly, even if the footprint hits something (as the original).
+        # Nothing valid: back up slowly. The original does so even if the reverse footprint
+        # hits something; by default here a blocked reverse is no command (and ends the escape
+        # mode, which could otherwise never end: the robot cannot move the 0.1 m that resets it).
         e = vs.size - 1
         ecost = float(r.cost[e])
+        if ecost == COLLISION and not cfg.escape_through_obstacles:
+            self.escaping = False
+            dbg.state, dbg.reason = "no_valid", "no valid trajectory (escape blocked)"
+            return Twist2D(), False, dbg
         if not self.escaping and ecost > UNREACHABLE:
             self.escape_pose = (x, y, pose.theta)
             self.escaping = True

@@ -36,8 +36,8 @@ from ocu_server.nav.dwa import DwaConfig, DwaDebug, DwaPlanner
 from ocu_server.nav.global_planner import GlobalPlanner, GlobalPlannerConfig
 
 F64Array = npt.NDArray[np.float64]
-Scan = tuple[npt.ArrayLike, npt.ArrayLike, Pose2D | tuple[float, float, float]]
-"""(ranges (m), angles (rad, laser frame), laser pose in the robot frame)."""
+Scan = tuple[npt.ArrayLike, npt.ArrayLike, Pose2D | tuple[float, ...]]
+"""(ranges (m), beam angles (rad, laser frame), laser pose on the robot (x, y[, th]) or Pose2D)."""
 
 
 class GoalStatus(StrEnum):
@@ -124,6 +124,7 @@ class Navigator:
         self._rot_prev = 0.0
         self._t: float | None = None
         self._blocked_t = -math.inf
+        self._validated = False
 
     # -- goal management ----------------------------------------------------------------
     def set_goal(self, goal: Pose2D, pose: Pose2D | None = None) -> GoalStatus:
@@ -144,6 +145,7 @@ class Navigator:
         if not self.planner.set_goal(goal.x, goal.y):
             return self._finish(GoalStatus.ABORTED, self.planner.reason)
         self.status, self.status_reason = GoalStatus.ACTIVE, ""
+        self._validated = self._pose is not None
         if self._pose is not None:
             path = self.planner.plan(self._pose.x, self._pose.y)
             if path is None:
@@ -195,10 +197,16 @@ class Navigator:
         if self.status != GoalStatus.ACTIVE or self.goal is None:
             self.last_command = Twist2D()
             return self.last_command
-        if self._t is None:
-            self._t = t
+        period = 1.0 / cfg.dwa.controller_frequency
+        if self._t is None or t - self._t > 2.5 * period:
+            # First tick of this goal, or resuming after a pause (e.g. the operator drove in
+            # teleoperation): restart the patience clocks and re-plan from where the robot is.
+            if self._t is not None:
+                self._last_plan_t = -math.inf
+                self.recovery_state = "none"
             self._last_valid_t = t
             self._progress_t, self._progress_xy = t, (pose.x, pose.y)
+        self._t = t
 
         if self.recovery_state == "rotating":
             return self._rotate_recovery(t, pose, v, w)
@@ -207,6 +215,10 @@ class Navigator:
             - 1e-9
         if self.path is None or (due and self._deviated(pose)):
             self._replan(t, pose)
+            if self.path is None and not self._validated:
+                # set_goal had no pose to check reachability with: abort now, as it would have
+                self._finish(GoalStatus.ABORTED, self.planner.reason)
+                return self.last_command
         elif due:
             self._last_plan_t = t
         elif self._path_blocked(t, pose):
@@ -282,6 +294,7 @@ class Navigator:
         path = self.planner.plan(pose.x, pose.y)
         if path is not None:
             self._plan_fail_t = None
+            self._validated = True
             self._set_path(path)
             return
         self._set_path(None)
@@ -310,6 +323,7 @@ class Navigator:
         self._last_valid_t = t
         self._progress_t, self._progress_xy = t, (pose.x, pose.y)
         self._last_plan_t = -math.inf  # re-plan after any recovery
+        self.dwa.reset_escape()
         self.last_command = Twist2D()
         if step in (0, 2):
             self.recovery_state = "clearing"

@@ -81,6 +81,16 @@ class PrivateMap:
         return True
 
 
+    def unmapped(self, x: F64Array, y: F64Array) -> npt.NDArray[np.bool_]:
+        """Which world points (m) are not explained by the static map (free there, away from
+        mapped walls): things the person sees that the map does not show."""
+        ix, iy = self.static_map.world_to_cell(x, y)
+        ok = self.static_map.in_bounds(ix, iy)
+        out = np.zeros(np.shape(x), dtype=bool)
+        out[ok] = self._clearance[iy[ok], ix[ok]] > _WALL_MARGIN_M
+        return out
+
+
 class Planners:
     """Shortest safe paths on a (private) map, one cost-to-go field per purpose (e.g. the
     route goal and a detour point) so alternating between them does not recompute fields."""
@@ -104,6 +114,18 @@ class Planners:
             goal = (x1, y1)
         self._planners[purpose] = (goal, planner, ok)
         return planner.plan(x0, y0) if ok else None
+
+    def clearance_at(self, x: F64Array, y: F64Array) -> F64Array:
+        """Distance (m) from world points to the nearest obstacle of the map; 0 off the map."""
+        dist = self.costmap.distance
+        if dist is None:
+            return np.full(np.shape(x), np.inf)
+        ix, iy = self.costmap.world_to_cell(x, y)
+        h, w = self.costmap.height, self.costmap.width
+        ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+        out = np.zeros(ix.shape)
+        out[ok] = dist[iy[ok], ix[ok]]
+        return out
 
     def cost_at(self, x: F64Array, y: F64Array) -> npt.NDArray[np.uint8]:
         """Costmap cost (0..255) at world points; 255 off the map."""

@@ -83,7 +83,7 @@ def _visible(occ: npt.NDArray[np.bool_], origin: tuple[float, float], res: float
              x0: float, y0: float, xs: FloatArray, ys: FloatArray) -> npt.NDArray[np.bool_]:
     """Line of sight from (x0, y0) to each point: no occupied cell sampled along the segment."""
     dist = np.hypot(xs - x0, ys - y0)
-    n = max(int(math.ceil(float(dist.max(initial=0.0)) / (0.5 * res))), 1)
+    n = max(math.ceil(float(dist.max(initial=0.0)) / (0.5 * res)), 1)
     f = np.linspace(0.0, 1.0, n + 1)[None, :]
     px = x0 + (xs[:, None] - x0) * f
     py = y0 + (ys[:, None] - y0) * f
@@ -129,8 +129,8 @@ def randomise_placements(arena: Arena, rng: np.random.Generator,
     sc = arena.scenario
     cache: dict[str, FloatArray | None] = {}
     placed: dict[str, list[tuple[float, float]]] = {}
-    new_victims = []
-    new_hazards = []
+    new_victims: list[Any] = []
+    new_hazards: list[Any] = []
     for items, out in ((sc.victims, new_victims), (sc.hazards, new_hazards)):
         for item in items:
             area = item.area
@@ -203,7 +203,7 @@ def resample_path(path: npt.ArrayLike, spacing_m: float = 0.05) -> FloatArray:
     s = np.concatenate(([0.0], np.cumsum(seg)))
     if s[-1] <= 0.0:
         return p[:1]
-    q = np.linspace(0.0, s[-1], max(int(math.ceil(s[-1] / spacing_m)) + 1, 2))
+    q = np.linspace(0.0, s[-1], max(math.ceil(s[-1] / spacing_m) + 1, 2))
     return np.column_stack([np.interp(q, s, p[:, 0]), np.interp(q, s, p[:, 1])])
 
 

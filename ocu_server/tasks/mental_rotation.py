@@ -73,7 +73,7 @@ def _canonical(cubes: IntArray) -> bytes:
     """Translation-invariant key of a cube set: shift to min corner, sort rows."""
     c = cubes - cubes.min(axis=0)
     c = c[np.lexsort(c.T[::-1])]
-    return c.astype(np.int64).tobytes()
+    return bytes(c.astype(np.int64).tobytes())
 
 
 def _rotation_keys(cubes: IntArray) -> set[bytes]:

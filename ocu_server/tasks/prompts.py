@@ -16,12 +16,14 @@ Answers to a prompt with content (``id`` optional, checked when given):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal, Protocol
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from ocu_server.arena.scenario import SecondaryTaskRegion
 from ocu_server.tasks.floor_plan import FloorPlanAnswer
 from ocu_server.tasks.mental_rotation import CHOICES, MentalRotationConfig, make_series
 
@@ -193,13 +195,16 @@ class _HasTasks(Protocol):
     tasks: TaskManager
     seed: int
     arena: Arena
+    route_index: int
 
 
 def attach_task_content(trial: _HasTasks, content: TaskContent | None = None) -> TaskContent:
-    """Give a Trial's TaskManager the default content (seeded by the trial's seed). Call it
-    right after constructing the Trial, before its first step."""
+    """Give a Trial's TaskManager the default content (seeded by the trial's seed) and the
+    arena's region rules (``on_leg_from``, ``once_per_leg``, judged from the trial's route
+    progress). Call it right after constructing the Trial, before its first step."""
     c = content if content is not None else DefaultTaskContent(trial.seed, trial.arena)
     trial.tasks.content = c
+    trial.tasks.set_route(trial.arena, lambda: trial.route_index)
     return c
 
 
@@ -213,6 +218,31 @@ class TaskManager:
         self.content = content
         self._inside: set[str] = set()
         self._count = 0
+        self._regions: dict[str, SecondaryTaskRegion] = {}
+        self._route: list[str] = []
+        self._route_index: Callable[[], int] | None = None
+        self._fired: set[tuple[str, int]] = set()
+
+    def set_route(self, arena: Arena, route_index: Callable[[], int]) -> None:
+        """Apply the arena's region rules: a region with ``on_leg_from`` only triggers on the
+        route leg that starts at that waypoint; ``once_per_leg`` at most once per leg (else
+        once per trial). ``route_index()`` = index of the next route waypoint."""
+        self._regions = {r.name: r for r in arena.scenario.regions
+                         if isinstance(r, SecondaryTaskRegion)}
+        self._route = list(arena.scenario.route)
+        self._route_index = route_index
+
+    def _eligible(self, name: str) -> tuple[bool, tuple[str, int]]:
+        region = self._regions.get(name)
+        if region is None or self._route_index is None:
+            return True, (name, -1 - self._count)
+        idx = self._route_index()
+        if region.on_leg_from is not None:
+            leg_from = self._route[idx - 1] if 1 <= idx <= len(self._route) else None
+            if leg_from != region.on_leg_from:
+                return False, (name, idx)
+        key = (name, idx if region.once_per_leg else -1)
+        return key not in self._fired, key
 
     def on_regions(self, t: float, task_regions: dict[str, str]) -> TaskPrompt | None:
         """Feed the task regions the robot is in now (name -> task kind); returns a new prompt."""
@@ -220,7 +250,12 @@ class TaskManager:
         self._inside = set(task_regions)
         if not entered or self.current is not None:
             return None
-        return self.start(t, task_regions[entered[0]], entered[0])
+        for name in entered:
+            ok, key = self._eligible(name)
+            if ok:
+                self._fired.add(key)
+                return self.start(t, task_regions[name], name)
+        return None
 
     def start(self, t: float, kind: str, region: str | None = None) -> TaskPrompt:
         """Start a prompt (also used for an experimenter's manual trigger)."""

@@ -8,7 +8,7 @@ from __future__ import annotations
 import itertools
 from typing import Any, Literal, Self
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, field_validator, model_validator
 
 __all__ = [
     "TLX_PAIRS",
@@ -123,7 +123,12 @@ class TlxAnswer(BaseModel):
     def score(self) -> TlxScore:
         raw = sum(self.ratings.values()) / len(SCALE_NAMES)
         w = self.weights()
-        weighted = None if w is None else sum(w[s] * self.ratings[s] for s in SCALE_NAMES) / 15.0  # type: ignore[index]
+        weighted: float | None = None
+        if w is not None:
+            total = 0
+            for name, rating in self.ratings.items():
+                total += w[name] * rating
+            weighted = total / 15.0
         return TlxScore(raw=raw, weighted=weighted, weights=w)
 
 

@@ -15,7 +15,7 @@ from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.trial import Trial
 from ocu_server.trial.types import Event, OperatorInput
 
-OPERATOR_KINDS = ("waypoints", "scripted", "idle", "delegating")
+OPERATOR_KINDS = ("waypoints", "scripted", "idle", "delegating", "human")
 DEFAULT_MAX_TIME_S = 900.0
 
 
@@ -33,6 +33,11 @@ def make_operator(kind: str, arena: Arena, seed: int) -> Operator:
         return ScriptedDriver(arena, rng)
     if kind == "delegating":
         return DelegatingOperator(arena, rng)
+    if kind == "human":
+        from ocu_server.operators.human import HumanOperator
+        from ocu_server.operators.params import OperatorParams
+
+        return HumanOperator(arena, OperatorParams(), rng)
     raise ValueError(f"unknown operator {kind!r}; choose one of {', '.join(OPERATOR_KINDS)}")
 
 

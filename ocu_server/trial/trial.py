@@ -192,7 +192,8 @@ class Trial:
         """Advance the trial by one simulation tick; returns the events of this tick."""
         t = self.clock.t
         tick = self.clock.tick
-        self._pending = []
+        # Events emitted between steps (at construction, by the experimenter's triggers) are
+        # delivered with this tick's events; none is ever lost.
 
         for delivered in self._uplink(t, inputs):
             self._apply_input(t, delivered)
@@ -229,10 +230,16 @@ class Trial:
                 and t_new >= self.config.max_time_s - 1e-9 and not self._ended):
             self._ended = True
             self._emit(t_new, "trial_end", completed=False, reason="time limit")
-        self.events.extend(self._pending)
-        return self._pending
+        return self.flush_events()
 
     _ended = False
+
+    def flush_events(self) -> list[Event]:
+        """Take the events emitted since the last step (at construction, by experimenter
+        triggers) now instead of with the next step's events."""
+        out, self._pending = self._pending, []
+        self.events.extend(out)
+        return out
 
     def run(self, inputs: Iterable[OperatorInput]) -> list[Event]:
         """Step once per input (a recorded command log); returns all events."""
@@ -316,8 +323,8 @@ class Trial:
             self._emit(t, "goal_status", status="rejected", reason="goal is not finite")
             return "rejected"
         self._goal = goal
-        self.autonomy.set_goal(goal)
-        self.expert.set_goal(goal)
+        self.autonomy.set_goal(goal, self._estimate)
+        self.expert.set_goal(goal, self.body.state.pose)
         self._autonomy_cmd = ZERO_TWIST
         self._expert_cmd = None
         status = self.expert.status
@@ -357,8 +364,8 @@ class Trial:
         if change.new != Loa.TELEOPERATION:
             self._teleop_cmd = ZERO_TWIST
         if change.new == Loa.AUTONOMY and self._goal is not None and self.goal_active:
-            # The robot's planner resumes from where the robot is now.
-            self.autonomy.set_goal(self._goal)
+            # The robot's planner resumes from where it believes it is now.
+            self.autonomy.set_goal(self._goal, self._estimate)
         self._emit(change.t, "loa_changed", **loa_change_dict(change))
 
     def _set_goal_status(self, t: float, status: str, reason: str | None = None) -> None:

@@ -3,6 +3,10 @@
 // stay inside the iframe (the operator's keys drive the robot), so any focus the iframe takes is
 // handed straight back to the OCU page.
 
+// The viser page is laid out at this size (its desktop layout) and scaled to fit the box.
+export const CAMERA_W = 960;
+export const CAMERA_H = 540;
+
 export class CameraView {
   /**
    * @param {HTMLIFrameElement} iframe
@@ -16,6 +20,7 @@ export class CameraView {
     this.label = stateLabel;
     this.focusTarget = focusTarget;
     this.url = null;
+    new ResizeObserver(() => this._fit()).observe(iframe.parentElement);
     const reclaim = () => this.reclaimFocus();
     // A click in the iframe blurs our window: take the focus back right after.
     window.addEventListener("blur", () => setTimeout(reclaim, 0));
@@ -25,6 +30,12 @@ export class CameraView {
       this.label.textContent = "live";
       reclaim();
     });
+  }
+
+  _fit() {
+    const box = this.iframe.parentElement.getBoundingClientRect();
+    const k = Math.min(box.width / CAMERA_W, box.height / CAMERA_H) || 1;
+    this.iframe.style.transform = `scale(${k})`;
   }
 
   reclaimFocus() {

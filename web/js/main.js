@@ -115,6 +115,7 @@ const teleop = new Teleop({
 ui.map = map;
 ui.teleop = teleop;
 ui.alerts = alerts;
+ui.task = taskPanel;
 
 function r4(x) { return Math.round(x * 1e4) / 1e4; }
 
@@ -161,6 +162,7 @@ function setRole(role) {
   ui.role = role;
   $("role").dataset.role = role;
   $("role-text").textContent = role;
+  document.body.dataset.role = role;
   teleop.enabled = role === "driver";
 }
 
@@ -183,6 +185,7 @@ async function onHello(m) {
   setRole(m.role);
   teleop.setLimits(m.limits);
   $("session-label").textContent = `session ${m.session} · arena ${m.arena.name} · ${m.mode.toUpperCase()} · switcher ${m.switcher}`;
+  statusPanel.setRoute(m.arena.route);
   if (ui.arenaName !== m.arena.name) {
     ui.arenaName = m.arena.name;
     map.clearTrail();
@@ -191,7 +194,24 @@ async function onHello(m) {
   if (m.state) onState(m.state);
 }
 
+// A silent link (no state frame for a while) is shown, not hidden: weak comms, a stalled server.
+const STALE_MS = 1000;
+let lastStateAt = 0;
+setInterval(() => {
+  const conn = $("conn");
+  if (!ui.conn || ui.conn.state !== "open" || !lastStateAt) return;
+  const age = performance.now() - lastStateAt;
+  if (age > STALE_MS) {
+    conn.dataset.state = "stale";
+    $("conn-text").textContent = `no data for ${(age / 1000).toFixed(1)} s`;
+  } else if (conn.dataset.state === "stale") {
+    conn.dataset.state = "open";
+    $("conn-text").textContent = "open";
+  }
+}, 250);
+
 function onState(s) {
+  lastStateAt = performance.now();
   ui.state = s;
   ui.loa = s.loa;
   map.setState(s);
@@ -233,7 +253,10 @@ function onMessage(m) {
       break;
     case "task_prompt": taskPanel.show(m.prompt); break;
     case "event":
-      if (m.name === "task_answer") taskPanel.hide();
+      if (m.name === "task_answer_refused") {
+        alerts.toast({ title: "Answer not accepted", body: (m.data && m.data.reason) || "",
+          kind: "warning", ms: 4000 });
+      }
       break;
     case "error":
       if (m.code === "clamped") break;

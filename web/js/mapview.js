@@ -48,6 +48,7 @@ export class MapView {
     this.cssH = 1;
     this.dpr = 1;
     this._fitted = false;
+    this.userView = false;    // the operator panned/zoomed: keep the view on resize
     this._bindInput();
     new ResizeObserver(() => this._resize()).observe(canvas);
     this._resize();
@@ -131,11 +132,13 @@ export class MapView {
     this.view.cx = m.x0 + m.w / 2;
     this.view.cy = m.y0 + m.h / 2;
     this._fitted = true;
+    this.userView = false;
     this.dirty = true;
   }
 
   zoom(factor, sx = this.cssW / 2, sy = this.cssH / 2) {
     const before = this.toWorld(sx, sy);
+    this.userView = true;
     this.view.scale = Math.min(800, Math.max(2, this.view.scale * factor));
     if (this.follow) { this.dirty = true; return; }
     const after = this.toWorld(sx, sy);
@@ -162,7 +165,7 @@ export class MapView {
     this.cssH = Math.max(1, r.height);
     this.canvas.width = Math.round(this.cssW * this.dpr);
     this.canvas.height = Math.round(this.cssH * this.dpr);
-    if (this.map && !this._fitted) this.fit();
+    if (this.map && (!this._fitted || (!this.userView && !this.follow))) this.fit();
     this.dirty = true;
   }
 
@@ -178,6 +181,7 @@ export class MapView {
         this.drag = { mode: "goal", sx, sy, wx, wy, ex: sx, ey: sy };
       } else {
         this.drag = { mode: "pan", sx, sy, cx: this.view.cx, cy: this.view.cy };
+        this.userView = true;
         c.classList.add("panning");
         if (this.follow) this.setFollow(false);
       }

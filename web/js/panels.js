@@ -2,11 +2,11 @@
 // frames and events; nothing here sends commands except the task answer callback.
 
 import { initiatorName } from "./alerts.js";
+import { drawFigure } from "./cubes.js";
 
 // The fuzzy switcher fires for speed >= -0.025 m/s iff E >= 0.073571... (EMICS.md).
 export const SWITCH_BOUNDARY = 0.0736;
 const EMA_SCALE = 0.1;  // the error is clamped to [0, 0.1] m/s
-const WARMUP_TICKS = 16;
 
 const $ = (id) => document.getElementById(id);
 
@@ -14,9 +14,45 @@ function fmt(x, digits = 2, unit = "") {
   return (typeof x === "number" && Number.isFinite(x)) ? `${x.toFixed(digits)}${unit}` : "—";
 }
 
+export const MODE_TEXT = {
+  teleop: "teleoperation only",
+  autonomy: "autonomy only: set goals on the map",
+  hi: "you switch the LOA",
+  mi: "you and EMICS both switch",
+  ri: "only EMICS switches",
+};
+
 export class StatusPanel {
   constructor() {
     this.lastLoa = null;
+    this.route = [];
+    this._routeKey = "";
+  }
+
+  /** The route (waypoint names in order) from the hello. */
+  setRoute(route) {
+    this.route = route || [];
+    this._routeKey = "";
+  }
+
+  _routeLine(s) {
+    const key = `${s.route_index}|${s.completed}|${this.route.join(",")}`;
+    if (key === this._routeKey) return;
+    this._routeKey = key;
+    const box = $("st-route");
+    if (!this.route.length) { box.textContent = ""; return; }
+    const parts = [document.createTextNode("Route ")];
+    this.route.forEach((name, i) => {
+      if (i) parts.push(document.createTextNode(" → "));
+      const el = document.createElement("span");
+      el.textContent = name;
+      if (s.completed || i < s.route_index) el.className = "done";
+      else if (i === s.route_index) el.className = "next";
+      parts.push(el);
+    });
+    parts.push(document.createTextNode(s.completed ? " · completed"
+      : ` · next ${this.route[s.route_index] ?? "—"}`));
+    box.replaceChildren(...parts);
   }
 
   update(s) {
@@ -35,6 +71,8 @@ export class StatusPanel {
       this.lastLoa = s.loa;
     }
     $("mode-value").textContent = s.mode;
+    $("mode-desc").textContent = MODE_TEXT[s.mode] ? `· ${MODE_TEXT[s.mode]}` : "";
+    this._routeLine(s);
     $("st-speed").textContent = fmt(s.velocity.v, 2, " m/s");
     $("st-turn").textContent = fmt(s.velocity.w, 2, " rad/s");
     $("st-coll").textContent = String(s.collisions);
@@ -86,25 +124,35 @@ export class WhyPanel {
   }
 
   _memberships(m) {
+    // One row per input: its name, then term / bar / degree for each fuzzy term.
     const box = $("why-members");
-    const rows = [];
-    for (const [input, terms] of Object.entries(m)) {
-      for (const [term, mu] of Object.entries(terms || {})) rows.push([`${input} ${term}`, mu]);
-    }
-    if (box.childElementCount !== rows.length) {
-      box.replaceChildren(...rows.map(() => {
-        const el = document.createElement("div");
-        el.className = "mf";
-        el.innerHTML = "<span></span><span class=\"bar\"><i></i></span><span class=\"v\"></span>";
-        return el;
+    const key = Object.entries(m).map(([k, t]) => `${k}:${Object.keys(t || {}).join(",")}`).join("|");
+    if (key !== this._membersKey) {
+      this._membersKey = key;
+      box.replaceChildren(...Object.entries(m).map(([input, terms]) => {
+        const row = document.createElement("div");
+        row.className = "mrow";
+        const head = document.createElement("span");
+        head.className = "mhead";
+        head.textContent = input;
+        row.appendChild(head);
+        for (const term of Object.keys(terms || {})) {
+          const el = document.createElement("div");
+          el.className = "mf";
+          el.dataset.input = input;
+          el.dataset.term = term;
+          el.innerHTML = "<span></span><span class=\"bar\"><i></i></span><span class=\"v\"></span>";
+          el.children[0].textContent = term;
+          row.appendChild(el);
+        }
+        return row;
       }));
     }
-    rows.forEach(([label, mu], i) => {
-      const el = box.children[i];
-      el.children[0].textContent = label;
-      el.children[1].firstChild.style.width = `${Math.max(0, Math.min(1, mu)) * 100}%`;
+    for (const el of box.querySelectorAll(".mf")) {
+      const mu = (m[el.dataset.input] || {})[el.dataset.term];
+      el.children[1].firstChild.style.width = `${Math.max(0, Math.min(1, mu || 0)) * 100}%`;
       el.children[2].textContent = fmt(mu, 2);
-    });
+    }
   }
 
   _rules(acts) {
@@ -153,7 +201,7 @@ export function switcherState(sw) {
     const left = (sw.lockout_ticks_left || 0) * 0.2;  // switcher ticks at 5 Hz
     return `locked out ${left.toFixed(1)} s`;
   }
-  if (sw.warming_up) return `warming up (${WARMUP_TICKS} ticks)`;
+  if (sw.warming_up) return "warming up";
   return sw.switch ? "switching" : "watching";
 }
 
@@ -182,25 +230,63 @@ export class TaskPanel {
   constructor(onAnswer) {
     this.onAnswer = onAnswer;
     this.current = null;
+    this.item = 0;
   }
 
+  /**
+   * Show a `task_prompt`. A prompt with `content.cards` (mental-rotation series) is answered
+   * card by card ({id, item, response}); a prompt without content takes one choice
+   * ({id, answer}); any other content gets a "Done" button ({id, end: true}) until a
+   * task-specific panel replaces this generic one.
+   */
   show(prompt) {
     this.current = prompt;
+    this.item = 0;
     $("task").hidden = false;
     $("task-kind").textContent = prompt.kind ? `· ${prompt.kind.replaceAll("_", " ")}` : "";
-    $("task-question").textContent = prompt.question
-      || (prompt.kind === "mental_rotation" ? "Are the two objects the same or different?"
-        : "Answer the prompt");
-    const choices = prompt.choices && prompt.choices.length ? prompt.choices : ["ok"];
+    this._render();
+  }
+
+  _render() {
+    const prompt = this.current;
+    const cards = prompt.content && Array.isArray(prompt.content.cards) ? prompt.content.cards : null;
+    const question = $("task-question");
+    const figures = $("task-figures");
+    if (cards) {
+      const card = cards[this.item];
+      question.textContent = `Card ${this.item + 1} of ${cards.length}: the same object, or its mirror image?`;
+      figures.hidden = false;
+      drawFigure($("task-fig-a"), card.a || {});
+      drawFigure($("task-fig-b"), card.b || {});
+    } else {
+      figures.hidden = true;
+      question.textContent = prompt.question
+        || (prompt.kind === "mental_rotation" ? "Are the two objects the same or different?"
+          : prompt.kind === "floor_plan" ? "Mark the victims, hazards and your path on the floor plan."
+            : "Answer the prompt");
+    }
+    // Without a task-specific panel, a floor plan (done on paper) only needs "done".
+    const generic = !cards && (prompt.content || prompt.kind === "floor_plan");
+    const choices = generic ? ["done"]
+      : (prompt.choices && prompt.choices.length ? prompt.choices : ["ok"]);
     $("task-choices").replaceChildren(...choices.map((c) => {
       const b = document.createElement("button");
       b.type = "button";
       b.className = "btn";
       b.textContent = c;
       b.addEventListener("click", () => {
-        this.onAnswer({ id: prompt.id, answer: c });
-        this.hide();
         b.blur();
+        if (cards) {
+          this.onAnswer({ id: prompt.id, item: cards[this.item].index ?? this.item, response: c });
+          this.item += 1;
+          if (this.item >= cards.length) this.hide(); else this._render();
+        } else if (generic) {
+          this.onAnswer(prompt.content ? { id: prompt.id, end: true } : { id: prompt.id, answer: c });
+          this.hide();
+        } else {
+          this.onAnswer({ id: prompt.id, answer: c });
+          this.hide();
+        }
       });
       return b;
     }));

@@ -43,10 +43,10 @@ export class Teleop {
 
   setLimits(limits) { if (limits) this.limits = limits; }
 
-  /** Forget all held keys (and therefore stop); sends the zero on the next tick. */
+  /** Forget all held keys (and therefore stop); the zero goes out at once. */
   releaseAll() {
     this.held.clear();
-    this._tick();
+    if (!this._inTick) this._tick();
   }
 
   _bindKeys() {
@@ -90,15 +90,16 @@ export class Teleop {
   _gamepadCommand() {
     const pads = typeof navigator.getGamepads === "function" ? navigator.getGamepads() : [];
     let cmd = null;
+    const requests = [];
     for (const pad of pads || []) {
       if (!pad || !pad.connected) continue;
       // LOA buttons on the press edge.
       const prev = this.padButtons.get(pad.index) || [];
       const now = pad.buttons.map((b) => (typeof b === "object" ? b.pressed : b > 0.5));
-      for (const [idx, loa] of Object.entries(PAD_BUTTONS)) {
-        if (now[idx] && !prev[idx]) this.onLoa(loa);
-      }
       this.padButtons.set(pad.index, now);
+      for (const [idx, loa] of Object.entries(PAD_BUTTONS)) {
+        if (now[idx] && !prev[idx]) requests.push(loa);
+      }
       if (cmd) continue;
       const ax = pad.axes || [];
       const fwd = applyDeadzone(-(ax[1] || 0));
@@ -108,10 +109,20 @@ export class Teleop {
         cmd = { v, w: turn * this.limits.max_w };
       }
     }
+    for (const loa of requests) this.onLoa(loa);
     return cmd;
   }
 
   _tick() {
+    this._inTick = true;
+    try {
+      this._step();
+    } finally {
+      this._inTick = false;
+    }
+  }
+
+  _step() {
     const pad = this._gamepadCommand();
     const kb = this._keyboardCommand();
     const cmd = pad || kb;

@@ -1,0 +1,208 @@
+"""``ocu-sim study create|status|register|run``, ``ocu-sim metrics``, ``ocu-sim export``.
+
+The lead's ``ocu_server/cli.py`` calls :func:`add_study_commands(subparsers)`; each command's
+``func(args) -> int`` returns 0, and every user error raises :class:`StudyCliError` whose
+``str()`` is one line (print ``ocu-sim: error: <msg>``, exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from ocu_server.experiment.errors import StudyError
+
+__all__ = ["StudyCliError", "add_study_commands"]
+
+Sub = "argparse._SubParsersAction[argparse.ArgumentParser]"
+
+
+class StudyCliError(Exception):
+    """A user-facing error of the study commands (one line; exit code 2)."""
+
+
+def _db_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--db", metavar="PATH", default=None,
+                   help="experiment database (default: the user data dir, ocu-sim.sqlite3)")
+
+
+@contextmanager
+def _store(args: argparse.Namespace) -> Iterator[Any]:
+    from ocu_server.experiment.store import Store
+
+    try:
+        store = Store(args.db)
+    except StudyError as exc:
+        raise StudyCliError(exc.message) from exc
+    try:
+        yield store
+    except StudyError as exc:
+        raise StudyCliError(exc.message) from exc
+    finally:
+        store.close()
+
+
+def _wrap(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return fn(args)
+        except StudyError as exc:
+            raise StudyCliError(exc.message) from exc
+    return run
+
+
+# -- commands -------------------------------------------------------------------------------
+def _cmd_create(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.study import load_study
+
+    definition = load_study(args.file)
+    with _store(args) as store:
+        rec = store.create_study(definition)
+        print(f"created study {rec.name!r} (id {rec.id}) in {store.path}: "
+              f"{len(definition.conditions)} conditions, design {definition.design}")
+    return 0
+
+
+def _cmd_register(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        p = store.register_participant(args.study, args.code)
+        order = [t.condition for t in store.list_trials(args.study, p.code)]
+        print(f"registered {p.code} (#{p.index}) in {args.study}: {' -> '.join(order)}")
+    return 0
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    with _store(args) as store:
+        if args.study is None:
+            studies = store.list_studies()
+            if not studies:
+                print(f"no studies in {store.path}")
+            for s in studies:
+                n = len(store.list_participants(s.name))
+                print(f"{s.name}: {len(s.definition.conditions)} conditions "
+                      f"({', '.join(c.name for c in s.definition.conditions)}), "
+                      f"{n} participant(s), created {s.created_at}")
+            return 0
+        st = store.get_study(args.study)
+        parts = store.list_participants(st.name)
+        print(f"study {st.name}: design {st.definition.design}, {len(parts)} participant(s)")
+        for p in parts:
+            trials = store.list_trials(st.name, p.code)
+            cells = []
+            for t in trials:
+                flag = "" if t.passed is None else (" pass" if t.passed else " FAIL")
+                cells.append(f"{t.condition}[{t.status}{flag}]")
+            nxt = store.next_trial(st.name, p.code)
+            print(f"  {p.code} (#{p.index}): {' '.join(cells)}; next: "
+                  f"{'-' if nxt is None else f'{nxt.condition} (trial {nxt.id})'}")
+    return 0
+
+
+def _cmd_metrics(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.metrics import MetricsConfig, format_metrics_table, study_metrics
+
+    if not args.window > 0:
+        raise StudyCliError(f"--conflict-window must be > 0 s, got {args.window}")
+    with _store(args) as store:
+        rows = study_metrics(store, args.study, MetricsConfig(conflict_window_s=args.window))
+        if args.json:
+            print(json.dumps(rows, sort_keys=True, default=str))
+        elif not rows:
+            print(f"study {args.study}: no recorded trials yet")
+        else:
+            print(format_metrics_table(rows))
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.export import export_study
+
+    with _store(args) as store:
+        files = export_study(store, args.study, Path(args.out), args.format)
+        if args.mcap:
+            from ocu_server.experiment.mcap_export import export_trial_mcap
+
+            for t in store.list_trials(args.study):
+                if t.status != "planned":
+                    name = f"{args.study}_{t.participant}_{t.order_index:02d}_{t.condition}"
+                    files.append(export_trial_mcap(store, t.id, Path(args.out) / "mcap"
+                                                   / f"{name}_a{t.attempt}.mcap"))
+    for f in files:
+        print(f)
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    """Run a study headless with simulated participants (for pilots and demos)."""
+    import numpy as np
+
+    from ocu_server.experiment.session import run_headless
+    from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
+    from ocu_server.trial.runner import OPERATOR_KINDS, make_operator
+
+    if args.operator not in OPERATOR_KINDS:
+        raise StudyCliError(f"unknown operator {args.operator!r}")
+    with _store(args) as store:
+        st = store.get_study(args.study)
+        have = {p.code for p in store.list_participants(st.name)}
+        for i in range(args.participants):
+            code = f"{args.prefix}{i + 1:02d}"
+            if code not in have:
+                store.register_participant(st.name, code)
+            rng = np.random.default_rng([st.definition.seed, i])
+            while (tr := store.next_trial(st.name, code)) is not None:
+                def factory(arena: Any, rec: Any, i: int = i, rng: Any = rng) -> Any:
+                    kind = "idle" if rec.kind == "baseline" else args.operator
+                    return TaskAnsweringOperator(make_operator(kind, arena, i), arena, rng)
+                done = run_headless(store, tr.id, factory)
+                store.save_tlx(done.id, simulated_tlx(rng))
+                print(f"{code} {done.condition}: {done.status} {done.end_reason} "
+                      f"t={done.sim_time_s:.1f} s", file=sys.stderr, flush=True)
+    return 0
+
+
+def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``study``, ``metrics`` and ``export`` to the ``ocu-sim`` subcommands."""
+    s = sub.add_parser("study", help="experiment studies: create, register, status, run")
+    ss = s.add_subparsers(dest="study_cmd", required=True,
+                          metavar="{create,register,status,run}")
+    c = ss.add_parser("create", help="create a study from a YAML definition")
+    c.add_argument("file", metavar="FILE.yaml")
+    _db_arg(c)
+    c.set_defaults(func=_wrap(_cmd_create))
+    r = ss.add_parser("register", help="register a participant (pseudonymous code)")
+    r.add_argument("study")
+    r.add_argument("code", help="pseudonymous code [A-Za-z0-9_-]{1,32}, never a name")
+    _db_arg(r)
+    r.set_defaults(func=_wrap(_cmd_register))
+    st = ss.add_parser("status", help="list studies, or one study's participants and trials")
+    st.add_argument("study", nargs="?", default=None)
+    _db_arg(st)
+    st.set_defaults(func=_wrap(_cmd_status))
+    rn = ss.add_parser("run", help="run a study headless with simulated participants")
+    rn.add_argument("study")
+    rn.add_argument("--participants", type=int, default=1)
+    rn.add_argument("--prefix", default="SIM")
+    rn.add_argument("--operator", default="delegating")
+    _db_arg(rn)
+    rn.set_defaults(func=_wrap(_cmd_run))
+    m = sub.add_parser("metrics", help="per-trial metrics of a study as a table")
+    m.add_argument("study")
+    m.add_argument("--json", action="store_true", help="one JSON list instead of a table")
+    m.add_argument("--conflict-window", dest="window", type=float, default=5.0, metavar="S",
+                   help="revert window of a conflict for control (s, default 5)")
+    _db_arg(m)
+    m.set_defaults(func=_wrap(_cmd_metrics))
+    e = sub.add_parser("export", help="export a study (one file per table)")
+    e.add_argument("study")
+    e.add_argument("--format", choices=["csv", "parquet"], default="csv")
+    e.add_argument("--out", required=True, metavar="DIR")
+    e.add_argument("--mcap", action="store_true",
+                   help="also one MCAP file per trial (Foxglove; needs the mcap package)")
+    _db_arg(e)
+    e.set_defaults(func=_wrap(_cmd_export))
