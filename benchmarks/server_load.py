@@ -51,6 +51,13 @@ def _free_port() -> int:
         return port
 
 
+def _machine_jiffies() -> tuple[int, int]:
+    """(busy, total) jiffies of all CPUs since boot, from /proc/stat."""
+    vals = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    idle = vals[3] + vals[4]  # idle + iowait
+    return sum(vals) - idle, sum(vals)
+
+
 def _cpu_seconds(pid: int) -> float:
     """utime + stime of a process (s), from /proc."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -124,15 +131,18 @@ async def bench(url: str, sessions: int, clients: int, duration: float, warmup: 
         await asyncio.sleep(warmup)
         cpu0 = _cpu_seconds(server_pid) if server_pid else 0.0
         me0 = _cpu_seconds(os.getpid())
+        busy0, total0 = _machine_jiffies()
         w0 = time.perf_counter()
         measuring.set()
         await asyncio.sleep(duration)
         wall = time.perf_counter() - w0
         cpu1 = _cpu_seconds(server_pid) if server_pid else 0.0
         me1 = _cpu_seconds(os.getpid())
+        busy1, total1 = _machine_jiffies()
         stop.set()
         await asyncio.gather(*tasks, return_exceptions=True)
-        n_ticks = int(duration * 20)
+        rate = conns[0][0].hello.sim_rate_hz
+        n_ticks = int(duration * rate)
         lateness: list[float] = []
         work_p99: list[float] = []
         late_ticks = reanchors = 0
@@ -158,14 +168,19 @@ async def bench(url: str, sessions: int, clients: int, duration: float, warmup: 
           f"p99 {np.percentile(lat, 99):.2f}  max {lat.max():.2f}  (n={lat.size}, "
           f"late ticks {late_ticks}, re-anchors {reanchors})")
     print(f"tick work p99 (ms)      median over sessions {np.median(work_p99):.2f}")
+    nominal = wall * rate * len(conns)
     print(f"frames delivered        {100.0 * got / max(expected, 1):.2f} % "
-          f"({got} of {expected})")
+          f"({got} of {expected} produced; {100.0 * got / nominal:.1f} % of the nominal "
+          f"{rate:g} Hz x {len(conns)} clients)")
     if cmd.size:
         print(f"command -> state (ms)   p50 {np.percentile(cmd, 50):.1f}  "
               f"p99 {np.percentile(cmd, 99):.1f}  max {cmd.max():.1f}  (n={cmd.size})")
     if server_pid:
         print(f"server CPU              {100.0 * (cpu1 - cpu0) / wall:.1f} % of one core")
     print(f"client CPU              {100.0 * (me1 - me0) / wall:.1f} % of one core")
+    busy = 100.0 * (busy1 - busy0) / max(total1 - total0, 1)
+    print(f"machine                 {os.cpu_count()} CPUs {busy:.0f} % busy while measured, "
+          f"load average {os.getloadavg()[0]:.2f} (other processes included)")
 
 
 def main() -> int:

@@ -78,6 +78,17 @@ def browser_missing_reason() -> str | None:
     return None
 
 
+def require_module(name: str, purpose: str) -> None:
+    """Skip (fail under ``CI=true``) when an optional package is not installed."""
+    try:
+        __import__(name)
+    except ImportError:
+        reason = f"the optional '{name}' package is not installed ({purpose})"
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"cannot run under CI=true: {reason}", pytrace=False)
+        pytest.skip(reason)
+
+
 def _require_browser() -> None:
     reason = browser_missing_reason()
     if reason is None:

@@ -13,6 +13,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
+from browser_fixture import require_module
 from fastapi.testclient import TestClient
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -199,7 +200,7 @@ def test_browser_camera_endpoint_disabled_and_unknown_session() -> None:
 
 
 def test_browser_camera_service_serves_viser() -> None:
-    pytest.importorskip("viser")
+    require_module("viser", "robot camera view")
     arena = load_arena("training")
     pose = Pose2D(0.8, 0.6, 1.5708)
     svc = CameraService(lambda sid: (arena, lambda: pose, lambda: True) if sid == "s" else None)

@@ -14,7 +14,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from browser_fixture import ARTIFACTS, OcuPage, browser, ocu_factory, ocu_server
+from browser_fixture import (
+    ARTIFACTS,
+    OcuPage,
+    browser,
+    ocu_factory,
+    ocu_server,
+    require_module,
+)
 
 from ocu_server.tasks.prompts import attach_task_content
 
@@ -285,6 +292,7 @@ def test_browser_session_closed_is_shown_and_not_retried(ocu_factory: Factory) -
 
 
 def test_browser_camera_iframe_connects(ocu_factory: Factory) -> None:
+    require_module("viser", "robot camera view")
     o = ocu_factory(arena="usar_office", mode="autonomy", camera=True)
     # Drive to office B meanwhile, ending up facing its victim (for the screenshot).
     o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.6, y: 4.3, theta: 0.656})")

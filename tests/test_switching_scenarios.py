@@ -115,3 +115,32 @@ def test_teleop_through_trial_keeps_command_until_deadman(training) -> None:
     for _ in range(3):
         trial.step()
     assert trial.snapshot().cmd.v == 0.0
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_autonomy_degraded_in_noise_region_emics_hands_back_to_teleoperation(seed: int) -> None:
+    """MI, the robot driving itself A -> B: inside the laser-noise region phantom obstacles
+    stall it while the expert (perfect map) still asks for >= 0.1 m/s, so EMICS hands control
+    back to the operator; with the noise off the same leg runs without any switch."""
+    arena = load_arena("sim_maze")
+    b = arena.scenario.waypoints["B"]
+
+    def run(noise: bool) -> Trial:
+        trial = Trial(arena, TrialConfig(mode="mi", initial_loa="autonomy", laser_noise=noise),
+                      seed=seed)
+        trial.step(OperatorInput(goal=Pose2D(b.x, b.y, b.theta)))
+        while trial.t < 110.0:
+            trial.step()
+        return trial
+
+    noisy = run(True)
+    noise_on = [e.t for e in noisy.events if e.type == "noise" and e.data["active"]]
+    assert noise_on, "the route did not enter the noise region"
+    handback = [e for e in _loa_changes(noisy.events, "emics")
+                if (e.data["previous"], e.data["new"]) == ("autonomy", "teleoperation")]
+    assert handback, "EMICS did not hand control back in the noise region"
+    first = handback[0]
+    assert noise_on[0] < first.t < noise_on[0] + 30.0
+    assert "large" in first.data["reason"]
+    clean = run(False)
+    assert _loa_changes(clean.events) == []

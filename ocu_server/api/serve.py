@@ -53,6 +53,12 @@ def run_server(host: str = "127.0.0.1", port: int = 8000, arena: str = "sim_maze
     if web_dir is not None:
         fields["web_dir"] = Path(web_dir)
     settings = ServerSettings(**fields)
+    from ocu_server.arena import ArenaError, load_arena
+
+    try:  # fail with one clear line before the server starts, not a start-up traceback
+        load_arena(settings.arena)
+    except ArenaError as exc:
+        raise SystemExit(f"ocu-sim: error: {exc}") from None
     server = build_server(settings)
     url = server_url(settings.host, settings.port)
     print(f"ocu-sim: serving arena {settings.arena!r} (mode {settings.mode}) at {url}  "

@@ -58,12 +58,15 @@ def cost_of_distance(distance: npt.ArrayLike, inscribed: float, inflation_radius
                      cost_scaling_factor: float) -> U8Array:
     """costmap_2d ``computeCost``: cost of a cell at ``distance`` (m) from the nearest obstacle."""
     d = np.asarray(distance, dtype=np.float64)
-    decay = np.floor(MAX_NON_OBSTACLE * np.exp(-cost_scaling_factor * (d - inscribed)))
     eps = 1e-6  # distances come from float32 cell counts x resolution: 22 x 0.025 is 0.55
-    cost = np.where(d <= inflation_radius + eps, decay, 0.0)
-    cost = np.where(d <= inscribed + eps, INSCRIBED, cost)
-    cost = np.where(d <= 0.0, LETHAL, cost)
-    return np.clip(cost, 0, LETHAL).astype(np.uint8)
+    cost = np.zeros(d.shape, dtype=np.uint8)
+    band = (d > inscribed + eps) & (d <= inflation_radius + eps)  # the decaying part only
+    if band.any():
+        cost[band] = np.floor(MAX_NON_OBSTACLE * np.exp(-cost_scaling_factor
+                                                        * (d[band] - inscribed)))
+    cost[d <= inscribed + eps] = INSCRIBED
+    cost[d <= 0.0] = LETHAL
+    return cost
 
 
 def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,

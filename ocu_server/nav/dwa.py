@@ -196,23 +196,30 @@ class DwaPlanner:
         t = k * (cfg.sim_time / n)[:, None]
         v, w = vs[:, None], ws[:, None]
         th = pose.theta + w * t
-        straight = np.abs(w) < 1e-9
-        w_safe = np.where(straight, 1.0, w)
-        xs = np.where(straight, pose.x + v * t * math.cos(pose.theta),
-                      pose.x + v / w_safe * (np.sin(th) - math.sin(pose.theta)))
-        ys = np.where(straight, pose.y + v * t * math.sin(pose.theta),
-                      pose.y - v / w_safe * (np.cos(th) - math.cos(pose.theta)))
+        sin_th, cos_th = np.sin(th), np.cos(th)
+        straight = np.abs(ws) < 1e-9
+        w_safe = np.where(straight, 1.0, ws)[:, None]
+        xs = pose.x + v / w_safe * (sin_th - math.sin(pose.theta))
+        ys = pose.y - v / w_safe * (cos_th - math.cos(pose.theta))
+        if straight.any():  # w = 0 rows: straight lines (same values as a row-wise np.where)
+            sr = np.nonzero(straight)[0]
+            vt = v[sr] * t[sr]
+            xs[sr] = pose.x + vt * math.cos(pose.theta)
+            ys[sr] = pose.y + vt * math.sin(pose.theta)
         ix = np.floor((xs - cm.origin_x) / res).astype(np.intp)
         iy = np.floor((ys - cm.origin_y) / res).astype(np.intp)
         inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
-        ixc = np.clip(ix, 0, cm.width - 1)
-        iyc = np.clip(iy, 0, cm.height - 1)
-        c = cm.data[iyc, ixc].astype(np.float64)
-        c[~inside] = NO_INFORMATION
-        hit = ~inside | (c >= INSCRIBED)
-        dist = (cm.distance[iyc, ixc].astype(np.float64) if cm.distance is not None
+        all_inside = bool(inside.all())
+        flat = iy * cm.width + ix
+        if not all_inside:
+            flat[~inside] = 0
+        c = cm.data.ravel().take(flat).astype(np.float64)
+        dist = (cm.distance.ravel().take(flat).astype(np.float64) if cm.distance is not None
                 else np.zeros_like(c))
-        dist[~inside] = 0.0
+        if not all_inside:
+            c[~inside] = NO_INFORMATION
+            dist[~inside] = 0.0
+        hit = c >= INSCRIBED
         # Footprint outline. Away from obstacles (centre farther than the circumscribed radius)
         # it cannot hit anything and its highest cost is taken as the cost at the centre's
         # obstacle distance minus the inscribed radius (exact for a wall along a side). Closer,
@@ -223,27 +230,29 @@ class DwaPlanner:
                                              self.inflation_radius, self.cost_scaling_factor))
         half_diag = 0.5 * math.sqrt(2.0) * res
         band = ~hit & (dist < self.r_circ + half_diag)
-        if band.any() and cm.distance is not None:
-            bx, by, bt = xs[band], ys[band], th[band]
-            dmin = self._outline_min(cm.distance, cm, bx, by, bt, self._coarse).astype(np.float64)
-            occ[band] = np.maximum(occ[band], cost_of_distance(
+        if cm.distance is not None and band.any():
+            bx, by = xs[band], ys[band]
+            bc, bs = cos_th[band], sin_th[band]
+            dmin = self._outline_min(cm.distance, cm, bx, by, bc, bs, self._coarse
+                                     ).astype(np.float64)
+            occ_b = np.maximum(occ[band], cost_of_distance(
                 dmin, self.r_ins, self.inflation_radius, self.cost_scaling_factor))
             unsure = dmin <= 0.5 * self._coarse_step + half_diag
             if unsure.any():
-                fine = self._outline_cells(cm, bx[unsure], by[unsure], bt[unsure], fine_outline)
+                fine = self._outline_cells(cm, bx[unsure], by[unsure], bc[unsure], bs[unsure],
+                                           fine_outline)
                 sub = np.zeros(bx.shape, dtype=np.bool_)
-                sub[unsure] = np.any((fine == LETHAL) | (fine == NO_INFORMATION), axis=1)
+                sub[unsure] = (fine >= LETHAL).any(axis=1)  # lethal (254) or unknown (255)
                 hit[band] = sub
-                occ_b = occ[band]
                 occ_b[unsure] = np.maximum(occ_b[unsure], fine.max(axis=1))
-                occ[band] = occ_b
+            occ[band] = occ_b
         # The first point is the robot's current pose: the original rejects every candidate
         # when that footprint already touches an obstacle cell (contact, or a noisy mark next
         # to the robot), which leaves only the blind escape reverse and can deadlock against a
         # wall; here only the motion is checked, so the robot can drive out of contact.
         if hit.shape[1] > 1:
             hit[:, 0] = False
-        collided = hit.any(axis=1)
+        collided = hit.view(np.uint8).max(axis=1) > 0
         occ_cost = occ.max(axis=1)
         last = n - 1
         rows = np.arange(vs.size)
@@ -254,29 +263,44 @@ class DwaPlanner:
         return _Rollouts(cost, xs[rows, last], ys[rows, last], th[rows, last], xs, ys, th)
 
     @staticmethod
-    def _outline_points(cm: Costmap, x: F64Array, y: F64Array, th: F64Array, outline: F64Array
-                        ) -> tuple[IntArray, IntArray, npt.NDArray[np.bool_]]:
-        cs, sn = np.cos(th)[:, None], np.sin(th)[:, None]
-        ox, oy = outline[None, :, 0], outline[None, :, 1]
-        jx = np.floor((x[:, None] + cs * ox - sn * oy - cm.origin_x) / cm.resolution
-                      ).astype(np.intp)
-        jy = np.floor((y[:, None] + sn * ox + cs * oy - cm.origin_y) / cm.resolution
-                      ).astype(np.intp)
+    def _outline_flat(cm: Costmap, x: F64Array, y: F64Array, cs: F64Array, sn: F64Array,
+                      outline: F64Array) -> tuple[IntArray, npt.NDArray[np.bool_] | None]:
+        """Flat cell indices (poses, points) of the outline of poses (x, y, heading cos/sin)
+        and the in-grid mask (None if all are inside; outside points index cell 0)."""
+        # In cell units: (x - origin) / res per pose, the outline / res per point.
+        inv = 1.0 / cm.resolution
+        gx = ((x - cm.origin_x) * inv)[:, None]
+        gy = ((y - cm.origin_y) * inv)[:, None]
+        cs, sn = cs[:, None], sn[:, None]
+        ox, oy = outline[None, :, 0] * inv, outline[None, :, 1] * inv
+        jx = np.floor(gx + (cs * ox - sn * oy)).astype(np.intp)
+        jy = np.floor(gy + (sn * ox + cs * oy)).astype(np.intp)
         ok = (jx >= 0) & (jx < cm.width) & (jy >= 0) & (jy < cm.height)
-        return np.clip(jx, 0, cm.width - 1), np.clip(jy, 0, cm.height - 1), ok
+        flat = jy * cm.width + jx
+        if bool(ok.all()):
+            return flat, None
+        flat[~ok] = 0
+        return flat, ok
 
     def _outline_min(self, field: npt.NDArray[np.float32], cm: Costmap, x: F64Array,
-                     y: F64Array, th: F64Array, outline: F64Array) -> npt.NDArray[np.float32]:
+                     y: F64Array, cs: F64Array, sn: F64Array, outline: F64Array
+                     ) -> npt.NDArray[np.float32]:
         """Smallest ``field`` value under the outline points of each pose (0 off the grid)."""
-        jx, jy, ok = self._outline_points(cm, x, y, th, outline)
-        out: npt.NDArray[np.float32] = np.where(ok, field[jy, jx], np.float32(0.0)).min(axis=1)
+        flat, ok = self._outline_flat(cm, x, y, cs, sn, outline)
+        vals = field.ravel().take(flat)
+        if ok is not None:
+            vals[~ok] = 0.0
+        out: npt.NDArray[np.float32] = vals.min(axis=1)
         return out
 
-    def _outline_cells(self, cm: Costmap, x: F64Array, y: F64Array, th: F64Array,
-                       outline: F64Array) -> F64Array:
+    def _outline_cells(self, cm: Costmap, x: F64Array, y: F64Array, cs: F64Array,
+                       sn: F64Array, outline: F64Array) -> npt.NDArray[np.uint8]:
         """Costs (poses, points) under the outline (255 off the grid)."""
-        jx, jy, ok = self._outline_points(cm, x, y, th, outline)
-        return np.where(ok, cm.data[jy, jx], NO_INFORMATION).astype(np.float64)
+        flat, ok = self._outline_flat(cm, x, y, cs, sn, outline)
+        vals: npt.NDArray[np.uint8] = cm.data.ravel().take(flat)
+        if ok is not None:
+            vals[~ok] = NO_INFORMATION
+        return vals
 
     @staticmethod
     def _distances(ex: IntArray, ey: IntArray, path_cells: IntArray, remaining: F64Array
@@ -289,11 +313,15 @@ class DwaPlanner:
         through the window's free cells; going via the (obstacle-free) global path gives the
         same values near the path without a search, and never measures through a wall.
         """
-        md = (np.abs(ex[:, None] - path_cells[None, :, 0])
-              + np.abs(ey[:, None] - path_cells[None, :, 1])).astype(np.float64)
-        pd = md.min(axis=1)
-        rem = np.where(md <= pd[:, None], remaining[None, :], np.inf).min(axis=1)
-        return pd, pd + rem
+        # ``remaining`` strictly decreases along the path, so the smallest remaining length
+        # among the nearest path cells is that of the last one.
+        px = path_cells[:, 0].astype(np.int32)
+        py = path_cells[:, 1].astype(np.int32)
+        md = np.abs(ex.astype(np.int32)[:, None] - px[None, :])
+        md += np.abs(ey.astype(np.int32)[:, None] - py[None, :])
+        j = (path_cells.shape[0] - 1) - md[:, ::-1].argmin(axis=1)
+        pd = md[np.arange(md.shape[0]), j].astype(np.float64)
+        return pd, pd + remaining[j]
 
     # -- path handling ------------------------------------------------------------------
     def local_path(self, pose: Pose2D, path: F64Array) -> F64Array:

@@ -133,14 +133,14 @@ class SwitchingStyle(BaseModel):
     progress_window_s: float = Field(10.0, gt=1.0, le=120.0,
                                      description="window over which progress towards the goal "
                                                  "is judged, s")
-    slow_progress_mps: float = Field(0.08, ge=0.0, le=0.4,
+    slow_progress_mps: float = Field(0.12, ge=0.0, le=0.4,
                                      description="getting closer to the goal (along the map's "
                                                  "path) slower than this is trouble, m/s")
     handback_after_s: float = Field(12.0, ge=0.0, le=600.0,
                                     description="mean time spent in the non-preferred LOA (after "
                                                 "a take-over or a spontaneous switch) before "
                                                 "returning to the preferred one, s")
-    switch_rate_per_min: float = Field(0.4, ge=0.0, le=30.0,
+    switch_rate_per_min: float = Field(0.8, ge=0.0, le=30.0,
                                        description="rate of spontaneous switches to the other "
                                                    "LOA (Poisson), 1/min")
     min_dwell_s: float = Field(6.0, ge=0.0, le=120.0,

@@ -1,0 +1,187 @@
+"""The simulated human operator driving real Trials (training arena, sim_maze, usar_office)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ocu_server.arena import Arena, load_arena
+from ocu_server.operators.human import HumanOperator
+from ocu_server.operators.params import OperatorParams
+from ocu_server.trial.config import TrialConfig
+from ocu_server.trial.runner import OPERATOR_KINDS, make_operator, run_trial
+from ocu_server.trial.trial import Trial
+from ocu_server.trial.types import Event
+
+QUIET: dict[str, Any] = {  # no spontaneous switches, no detours: behaviour under test only
+    "switching": {"switch_rate_per_min": 0.0},
+    "exploration": {"detour_rate_per_min": 0.0},
+}
+
+
+def _params(**groups: dict[str, Any]) -> OperatorParams:
+    data: dict[str, Any] = {k: dict(v) for k, v in QUIET.items()}
+    for name, values in groups.items():
+        data.setdefault(name, {}).update(values)
+    return OperatorParams.model_validate(data)
+
+
+@pytest.fixture(scope="module")
+def training() -> Arena:
+    return load_arena("training")
+
+
+def _run_with_task(arena: Arena, mode: str, params: OperatorParams, seed: int,
+                   task_at_s: float, until_s: float) -> tuple[HumanOperator, list[Event]]:
+    """Step a Trial with the operator; the experimenter starts a secondary task at
+    ``task_at_s`` (so it happens early on the short training route)."""
+    trial = Trial(arena, TrialConfig(mode=mode, max_time_s=until_s), seed=seed)
+    op = HumanOperator(arena, params, np.random.default_rng(seed))
+    events: list[Event] = []
+    triggered = False
+    while not trial.ended:
+        if not triggered and trial.t >= task_at_s:
+            trial.trigger_task("mental_rotation")
+            triggered = True
+            events = events + trial.events[-1:]
+        events = trial.step(op.act(trial.snapshot(), events))
+    return op, list(trial.events)
+
+
+def test_operators_human_is_registered_and_deterministic(training: Arena) -> None:
+    assert "human" in OPERATOR_KINDS
+    cfg = TrialConfig(mode="teleop")
+    runs = [run_trial(training, cfg, make_operator("human", training, 4), 4, max_time_s=30.0)
+            for _ in range(2)]
+    a, b = runs
+    assert a.summary["path_length_m"] > 3.0
+    for k in ("path_length_m", "collisions", "sim_time_s", "leg_times_s"):
+        assert a.summary[k] == b.summary[k]
+    assert [e.to_dict() for e in a.events] == [e.to_dict() for e in b.events]
+    other = run_trial(training, cfg, make_operator("human", training, 5), 5, max_time_s=30.0)
+    assert other.summary["path_length_m"] != a.summary["path_length_m"]
+
+
+def test_operators_human_completes_training_in_teleop(training: Arena) -> None:
+    op = HumanOperator(training, OperatorParams(), np.random.default_rng(1))
+    res = run_trial(training, TrialConfig(mode="teleop"), op, 1, max_time_s=900.0)
+    s = res.summary
+    assert s["completed"]
+    assert s["collisions"] <= 1
+    # the secondary task of the training course was answered, card by card or as a series
+    tasks = s["secondary_tasks"]
+    assert len(tasks) == 1 and tasks[0]["t_end"] is not None
+    duration = tasks[0]["t_end"] - tasks[0]["t_start"]
+    assert 20.0 < duration < 50.0  # 10 cards of ~3.4 s
+
+
+def test_operators_human_completes_sim_maze_in_teleop() -> None:
+    arena = load_arena("sim_maze")
+    params = _params()
+    op = HumanOperator(arena, params, np.random.default_rng(2))
+    res = run_trial(arena, TrialConfig(mode="teleop"), op, 2, max_time_s=900.0)
+    s = res.summary
+    assert s["completed"]
+    assert s["collisions"] <= 2
+    assert len(s["secondary_tasks"]) == 2
+    # the driven route is about the length of the map's shortest A -> B -> A (~125 m)
+    assert 115.0 < s["path_length_m"] < 150.0
+
+
+def test_operators_human_sees_the_unmapped_box(tmp_path: Any) -> None:
+    """usar_office: a box not in the map narrows the door to B; the person sees it in the scan,
+    plans around it and gets through."""
+    arena = load_arena("usar_office")
+    op = HumanOperator(arena, _params(), np.random.default_rng(3))
+    cfg = TrialConfig(mode="teleop", laser_noise=False, weak_comms=False)
+    trial = Trial(arena, cfg, seed=3)
+    events: list[Event] = []
+    while trial.route_index < 2 and trial.t < 120.0:
+        events = trial.step(op.act(trial.snapshot(), events))
+    assert trial.route_index >= 2  # B reached
+    assert op.private_map.marked_cells > 0 and op.stats.obstacle_replans > 0
+    box = arena.scenario.obstacles[0].rect
+    ix, iy = arena.static_map.world_to_cell(np.array([(box[0] + box[2]) / 2]),
+                                            np.array([box[1] + 0.01]))
+    assert arena.static_map.data[iy[0], ix[0]] == 0  # not in the static map ...
+    marked = op.private_map.map.data != arena.static_map.data
+    ys, xs = np.nonzero(marked)
+    wx, wy = arena.static_map.cell_to_world(xs, ys)
+    # ... and what was marked lies on the box's faces
+    assert np.all((wx > box[0] - 0.1) & (wx < box[2] + 0.1)
+                  & (wy > box[1] - 0.1) & (wy < box[3] + 0.1))
+    assert trial.body.collisions <= 1
+
+
+def test_operators_human_hi_delegates_during_the_task(training: Arena) -> None:
+    params = _params(switching={"preferred_loa": "teleoperation", "delegate_delay_s": 1.5,
+                                "resume_delay_s": 1.0},
+                     attention={"items_per_series": 3, "item_time_s": 2.0,
+                                "item_time_sd_s": 0.3})
+    op, events = _run_with_task(training, "hi", params, 5, task_at_s=3.0, until_s=60.0)
+    prompt = next(e for e in events if e.type == "task_prompt")
+    answers = [e for e in events if e.type == "task_answer"]
+    assert answers, "the task was answered"
+    done = answers[-1].t
+    switches = [e for e in events if e.type == "loa_changed"]
+    assert all(e.data["initiator"] == "operator" for e in switches)
+    to_auto = [e for e in switches if e.data["new"] == "autonomy"]
+    assert to_auto and prompt.t < to_auto[0].t <= prompt.t + 2.0
+    back = [e for e in switches if e.data["new"] == "teleoperation" and e.t >= done]
+    assert back and back[0].t <= done + 1.5
+    # the person did not drive while busy: only autonomy moved the robot during the task
+    assert op.stats.tasks_answered == 1
+
+
+def test_operators_human_mi_without_compliance_reverts_emics(training: Arena) -> None:
+    """Letting go of the stick for a task makes EMICS switch to autonomy; a person with no
+    compliance switches back within the revert delay, every time."""
+    delay = 2.0
+    params = _params(switching={"preferred_loa": "teleoperation", "delegate_for_tasks": False},
+                     compliance={"accept_prob": 0.0, "accept_prob_busy": 0.0,
+                                 "accept_prob_exploring": 0.0, "revert_delay_s": delay,
+                                 "revert_delay_sd_s": 0.0},
+                     attention={"items_per_series": 10, "item_time_s": 2.5,
+                                "item_time_sd_s": 0.2})
+    op, events = _run_with_task(training, "mi", params, 6, task_at_s=3.0, until_s=45.0)
+    switches = [e for e in events if e.type == "loa_changed"]
+    emics = [e for e in switches if e.data["initiator"] == "emics"]
+    assert emics, "EMICS switched while the person was busy"
+    for e in emics:
+        revert = [o for o in switches if o.data["initiator"] == "operator" and o.t > e.t]
+        assert revert, f"no revert after the switch at {e.t}"
+        assert revert[0].data["new"] == e.data["previous"]
+        assert e.t + delay - 0.1 <= revert[0].t <= e.t + delay + 0.15
+    assert op.stats.emics_reverted == len(emics)
+
+
+def test_operators_human_mi_with_compliance_keeps_emics_switches(training: Arena) -> None:
+    params = _params(switching={"preferred_loa": "teleoperation", "delegate_for_tasks": False},
+                     compliance={"accept_prob": 1.0, "accept_prob_busy": 1.0},
+                     attention={"items_per_series": 10, "item_time_s": 2.5,
+                                "item_time_sd_s": 0.2})
+    op, events = _run_with_task(training, "mi", params, 6, task_at_s=3.0, until_s=25.0)
+    switches = [e for e in events if e.type == "loa_changed"]
+    emics = [e for e in switches if e.data["initiator"] == "emics"]
+    assert emics
+    # nothing by the operator until the task is over
+    done = [e.t for e in events if e.type == "task_answer"]
+    end = done[-1] if done else 25.0
+    assert not [o for o in switches if o.data["initiator"] == "operator" and o.t < end]
+    assert op.stats.emics_reverted == 0
+
+
+def test_operators_human_detours_lengthen_the_path(training: Arena) -> None:
+    lengths: dict[float, float] = {}
+    for rate in (0.0, 8.0):
+        params = _params(exploration={"detour_rate_per_min": rate, "detour_distance_m": 1.2,
+                                      "min_offset_m": 0.6, "dwell_s": 1.0})
+        op = HumanOperator(training, params, np.random.default_rng(8))
+        res = run_trial(training, TrialConfig(mode="teleop"), op, 8, max_time_s=120.0)
+        assert res.summary["completed"]
+        lengths[rate] = res.summary["path_length_m"]
+        if rate > 0.0:
+            assert op.stats.detours >= 1
+    assert lengths[8.0] > lengths[0.0] + 1.0
