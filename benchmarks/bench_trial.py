@@ -1,7 +1,8 @@
 """Per-component tick cost and the headless real-time factor of a full sim_maze route.
 
-Run: ``.venv/bin/python benchmarks/bench_trial.py [--seeds N]``. Prints medians; no assertions
-(the targets are >= 20x real time on one core, aiming at >= 100x).
+Run: ``.venv/bin/python benchmarks/bench_trial.py [--seeds N] [--repeat R]``. Prints medians of
+CPU time (``time.process_time``, what one core spends; robust on a loaded machine) and wall
+time; no assertions (the targets are >= 20x real time on one core, aiming at >= 100x).
 """
 
 from __future__ import annotations
@@ -14,19 +15,23 @@ from collections.abc import Callable
 from ocu_server.arena import load_arena
 from ocu_server.geometry import Pose2D
 from ocu_server.trial import Trial, TrialConfig
-from ocu_server.trial.runner import make_operator, run_trial
+from ocu_server.trial.runner import make_operator
+from ocu_server.trial.types import Event
 
 
-def _median_ms(fn: Callable[[], object], n: int = 200) -> float:
-    samples = []
+def _median_ms(fn: Callable[[], object], n: int = 200) -> tuple[float, float]:
+    """Median (CPU ms, wall ms) per call of ``fn``."""
+    cpu, wall = [], []
     for _ in range(n):
-        t0 = time.perf_counter()
+        c0, w0 = time.process_time(), time.perf_counter()
         fn()
-        samples.append((time.perf_counter() - t0) * 1000.0)
-    return statistics.median(samples)
+        cpu.append((time.process_time() - c0) * 1000.0)
+        wall.append((time.perf_counter() - w0) * 1000.0)
+    return statistics.median(cpu), statistics.median(wall)
 
 
 def components() -> None:
+    """Median cost of each part of a trial tick, 2 s into the first leg of the route."""
     arena = load_arena("sim_maze")
     trial = Trial(arena, TrialConfig(mode="autonomy"), seed=0)
     trial.step()
@@ -40,40 +45,58 @@ def components() -> None:
     angles = trial.config.laser.angles()
     mount = (trial.config.laser.mount_x, trial.config.laser.mount_y)
     odom = trial._odometry.update(st.pose)
+    localiser = trial.localiser
+    # Alternate between two odometry poses 0.25 m apart so that every call is a full
+    # (motion + sensor + resampling) update, not the "has not moved" shortcut.
+    odoms = [odom, odom.compose(0.25, 0.0, 0.0)]
+    flip = [0]
+
+    def pf_update() -> None:
+        flip[0] ^= 1
+        localiser.update(odoms[flip[0]], scan.ranges)
+
     rows = {
         "laser scan (1081 beams)": _median_ms(lambda: trial.laser.scan(st.pose)),
-        "particle filter update": _median_ms(
-            lambda: trial.localiser.update(odom, scan.ranges), n=50),  # type: ignore[union-attr]
+        "particle filter update (full)": _median_ms(pf_update, n=50),
         "expert navigator tick": _median_ms(
             lambda: trial.expert.update(trial.t, st.pose, st.v, st.w, None)),
         "autonomy navigator tick": _median_ms(
             lambda: trial.autonomy.update(trial.t, st.pose, st.v, st.w,
                                           (scan.ranges, angles, mount))),
-        "full trial tick (mean over ticks)": _median_ms(trial.step, n=400),
+        "full trial tick (20 Hz step)": _median_ms(trial.step, n=400),
     }
-    print("component                           median ms")
-    for name, ms in rows.items():
-        print(f"  {name:34s} {ms:8.3f}")
+    print("component                           median CPU ms   wall ms")
+    for name, (cpu, wall) in rows.items():
+        print(f"  {name:34s} {cpu:12.3f} {wall:9.3f}")
 
 
-def route(seeds: int) -> None:
+def route(seeds: int, repeat: int) -> None:
+    """The full sim_maze route (autonomy, waypoint operator), ``repeat`` runs per seed."""
     arena = load_arena("sim_maze")
-    rtfs, walls = [], []
+    cpu_rtfs, wall_rtfs = [], []
     for seed in range(seeds):
-        res = run_trial(arena, TrialConfig(mode="autonomy"), make_operator("waypoints", arena, seed),
-                        seed)
-        s = res.summary
-        rtfs.append(s["real_time_factor"])
-        walls.append(s["wall_time_s"])
-        print(f"  seed {seed}: completed={s['completed']} sim {s['sim_time_s']:.1f} s "
-              f"wall {s['wall_time_s']:.2f} s -> {s['real_time_factor']:.1f}x real time")
-    print(f"sim_maze route, autonomy: median real-time factor {statistics.median(rtfs):.1f}x "
-          f"(median wall {statistics.median(walls):.2f} s)")
+        for _ in range(repeat):
+            trial = Trial(arena, TrialConfig(mode="autonomy"), seed=seed)
+            operator = make_operator("waypoints", arena, seed)
+            events: list[Event] = []
+            c0, w0 = time.process_time(), time.perf_counter()
+            while not trial.ended:
+                events = trial.step(operator.act(trial.snapshot(), events))
+            cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+            s = trial.summary()
+            cpu_rtfs.append(trial.t / cpu)
+            wall_rtfs.append(trial.t / wall)
+            print(f"  seed {seed}: completed={s['completed']} collisions={s['collisions']} "
+                  f"sim {trial.t:.1f} s  CPU {cpu:.2f} s -> {trial.t / cpu:.1f}x  "
+                  f"wall {wall:.2f} s -> {trial.t / wall:.1f}x real time")
+    print(f"sim_maze route, autonomy: median real-time factor {statistics.median(cpu_rtfs):.1f}x "
+          f"on CPU time (one core), {statistics.median(wall_rtfs):.1f}x on wall time")
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=1, help="runs per seed")
     a = ap.parse_args()
     components()
-    route(a.seeds)
+    route(a.seeds, a.repeat)

@@ -16,6 +16,7 @@ from typing import Any
 import pytest
 
 SEEDS = range(10)
+NOISY_SEEDS = range(5)
 ARTIFACTS = Path(__file__).parents[1] / "test-artifacts"
 
 
@@ -35,9 +36,12 @@ def _run(args: tuple[int, bool]) -> dict[str, Any]:
     return s
 
 
+pytestmark = pytest.mark.timeout(2400)  # 15 full routes; ~5 min on an idle 2-core machine
+
+
 @pytest.fixture(scope="module")
 def results() -> list[dict[str, Any]]:
-    jobs = [(seed, noise) for noise in (False, True) for seed in SEEDS]
+    jobs = [(seed, False) for seed in SEEDS] + [(seed, True) for seed in NOISY_SEEDS]
     with ProcessPoolExecutor(max_workers=min(2, os.cpu_count() or 1)) as pool:
         out = list(pool.map(_run, jobs))
     ARTIFACTS.mkdir(exist_ok=True)

@@ -84,6 +84,9 @@ class SessionManager:
         if session is None:
             return False
         await session.stop()
+        # Frozen objects are never collected: let the collector see the old Trial's cycles
+        # again (the next create freezes the survivors).
+        gc.unfreeze()
         return True
 
     async def close_all(self) -> None:

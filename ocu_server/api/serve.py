@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import socket
 import sys
 import threading
 import webbrowser
@@ -27,8 +26,9 @@ def server_url(host: str, port: int) -> str:
     return f"http://{shown}:{port}/"
 
 
-def build_server(settings: ServerSettings, sock: socket.socket | None = None) -> uvicorn.Server:
-    """A configured (not yet running) uvicorn server for ``settings``."""
+def build_server(settings: ServerSettings) -> uvicorn.Server:
+    """A configured (not yet running) uvicorn server for ``settings`` (``server.run()``, or
+    ``server.run(sockets=[sock])`` on a pre-bound socket)."""
     config = uvicorn.Config(
         create_app(settings), host=settings.host, port=settings.port,
         log_level=settings.log_level, ws_max_size=settings.ws_max_size,

@@ -101,13 +101,14 @@ def _exposed(unknown: BoolArray, obstacles: BoolArray) -> bool:
     """Whether an unknown cell touches (8-neighbourhood) a cell that is neither unknown nor an
     obstacle."""
     open_ = ~(unknown | obstacles)
-    pad = np.pad(unknown, 1)
-    near = np.zeros_like(unknown)
-    h, w = unknown.shape
-    for dy in (0, 1, 2):
-        for dx in (0, 1, 2):
-            if dy != 1 or dx != 1:
-                near |= pad[dy:dy + h, dx:dx + w]
+    # 3 x 3 dilation of ``unknown``, separably (rows then columns); it includes the centre,
+    # which is unknown and therefore never open.
+    rows = unknown.copy()
+    rows[1:] |= unknown[:-1]
+    rows[:-1] |= unknown[1:]
+    near = rows.copy()
+    near[:, 1:] |= rows[:, :-1]
+    near[:, :-1] |= rows[:, 1:]
     return bool(np.any(near & open_))
 
 
@@ -286,6 +287,11 @@ class LocalCostmap:
         self.static = static_map
         self.n = round(self.config.window_size / self.config.resolution)
         self._r_ins = self.config.inscribed_radius
+        poly = np.asarray(self.config.footprint, dtype=np.float64)
+        self._area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1)
+                                   - np.roll(poly[:, 0], -1) * poly[:, 1]))
+        self._edges = [((float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
+                       for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True)]
         self._obstacles: BoolArray = np.zeros((self.n, self.n), dtype=np.bool_)
         self._ix0: int | None = None
         self._iy0: int | None = None
@@ -353,20 +359,25 @@ class LocalCostmap:
         lp = pose.compose(laser_offset.x, laser_offset.y, laser_offset.theta)
         ox, oy = self._gx + self._ix0 * res, self._gy + self._iy0 * res
         if r.size >= 2:
-            # Clearing by polar look-up of every window cell (see class docstring).
-            centres = (np.arange(self.n, dtype=np.float32) + np.float32(0.5)) * np.float32(res)
-            dx = centres[None, :] + np.float32(ox - lp.x)
-            dy = centres[:, None] + np.float32(oy - lp.y)
-            c, s = np.float32(math.cos(lp.theta)), np.float32(math.sin(lp.theta))
-            fx, fy = c * dx + s * dy, c * dy - s * dx  # cell centres in the laser frame
-            rho = np.hypot(fx, fy)
-            phi = np.arctan2(fy, fx)
-            step = (a[-1] - a[0]) / (a.size - 1)
-            k = np.rint((phi - a[0]) / step).astype(np.intp)
-            in_fov = (k >= 0) & (k < a.size)
-            beam = np.where(in_fov, r[np.clip(k, 0, a.size - 1)], 0.0)
-            limit = np.minimum(beam - 0.5 * res, cfg.raytrace_range)
-            self._obstacles &= ~(in_fov & (rho < limit))
+            # Clearing by polar look-up of every window cell (see class docstring); only marked
+            # cells can change, so only they are looked up.
+            oyi, oxi = np.nonzero(self._obstacles)
+            if oyi.size:
+                centres = (np.arange(self.n, dtype=np.float32) + np.float32(0.5)) \
+                    * np.float32(res)
+                dx = centres[oxi] + np.float32(ox - lp.x)
+                dy = centres[oyi] + np.float32(oy - lp.y)
+                c, s = np.float32(math.cos(lp.theta)), np.float32(math.sin(lp.theta))
+                fx, fy = c * dx + s * dy, c * dy - s * dx  # cell centres in the laser frame
+                rho = np.hypot(fx, fy)
+                phi = np.arctan2(fy, fx)
+                step = (a[-1] - a[0]) / (a.size - 1)
+                k = np.rint((phi - a[0]) / step).astype(np.intp)
+                in_fov = (k >= 0) & (k < a.size)
+                beam = np.where(in_fov, r[np.clip(k, 0, a.size - 1)], 0.0)
+                limit = np.minimum(beam - 0.5 * res, cfg.raytrace_range)
+                cleared = in_fov & (rho < limit)
+                self._obstacles[oyi[cleared], oxi[cleared]] = False
         hit = np.isfinite(r) & (r < min(cfg.obstacle_range, range_max - 1e-6))
         if hit.any():
             px = lp.x + r[hit] * np.cos(lp.theta + a[hit])
@@ -388,19 +399,19 @@ class LocalCostmap:
         y0, y1 = max(cy - k, 0), min(cy + k + 1, self.n)
         if x0 >= x1 or y0 >= y1:
             return
-        gx = ox + (np.arange(x0, x1) + 0.5) * res - pose.x
-        gy = oy + (np.arange(y0, y1) + 0.5) * res - pose.y
+        yy, xx = np.nonzero(self._obstacles[y0:y1, x0:x1])  # only marked cells can change
+        if yy.size == 0:
+            return
+        gx = ox + (xx + x0 + 0.5) * res - pose.x
+        gy = oy + (yy + y0 + 0.5) * res - pose.y
         c, s = math.cos(pose.theta), math.sin(pose.theta)
-        fx = c * gx[None, :] + s * gy[:, None]  # robot frame
-        fy = -s * gx[None, :] + c * gy[:, None]
+        fx = c * gx + s * gy  # robot frame
+        fy = -s * gx + c * gy
         inside = np.ones(fx.shape, dtype=np.bool_)
-        poly = np.asarray(self.config.footprint, dtype=np.float64)
-        area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1)
-                             - np.roll(poly[:, 0], -1) * poly[:, 1]))
-        for (ax, ay), (bx, by) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        for (ax, ay), (bx, by) in self._edges:
             cross = (bx - ax) * (fy - ay) - (by - ay) * (fx - ax)
-            inside &= cross * area2 >= 0.0  # convex footprint: same side of every edge
-        self._obstacles[y0:y1, x0:x1] &= ~inside
+            inside &= cross * self._area2 >= 0.0  # convex footprint: same side of every edge
+        self._obstacles[yy[inside] + y0, xx[inside] + x0] = False
 
     def _rebuild(self) -> Costmap:
         cfg = self.config

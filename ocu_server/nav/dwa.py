@@ -130,9 +130,39 @@ class _Rollouts:
     x_end: F64Array
     y_end: F64Array
     th_end: F64Array
-    xs: F64Array = field(repr=False)
-    ys: F64Array = field(repr=False)
-    ths: F64Array = field(repr=False)
+    pose: Pose2D = field(repr=False)
+    vs: F64Array = field(repr=False)
+    ws: F64Array = field(repr=False)
+    n: IntArray = field(repr=False)
+    kmax: int = field(repr=False)
+    sim_time: float = field(repr=False)
+
+    def trajectory(self, i: int) -> F64Array:
+        """(kmax, 3) x, y, theta of rollout ``i`` (world frame; a short rollout repeats its
+        last point)."""
+        xs, ys, th = _rollout(self.pose, self.vs[i:i + 1], self.ws[i:i + 1], self.n[i:i + 1],
+                              np.minimum(np.arange(self.kmax), self.n[i] - 1)[None, :],
+                              self.sim_time)
+        return np.column_stack([xs[0], ys[0], th[0]])
+
+
+def _rollout(pose: Pose2D, vs: F64Array, ws: F64Array, n: IntArray, k: IntArray,
+             sim_time: float) -> tuple[F64Array, F64Array, F64Array]:
+    """Points (x, y, theta) at step indices ``k`` (same shape, broadcast against (R, 1)) of the
+    constant-velocity arcs (vs, ws) from ``pose``, with ``n`` steps over ``sim_time`` (s)."""
+    t = k * (sim_time / n)[:, None]
+    v, w = vs[:, None], ws[:, None]
+    th = pose.theta + w * t
+    straight = np.abs(ws) < 1e-9
+    w_safe = np.where(straight, 1.0, ws)[:, None]
+    xs = pose.x + v / w_safe * (np.sin(th) - math.sin(pose.theta))
+    ys = pose.y - v / w_safe * (np.cos(th) - math.cos(pose.theta))
+    if straight.any():  # w = 0 rows: straight lines
+        sr = np.nonzero(straight)[0]
+        vt = v[sr] * t[sr]
+        xs[sr] = pose.x + vt * math.cos(pose.theta)
+        ys[sr] = pose.y + vt * math.sin(pose.theta)
+    return xs, ys, th
 
 
 def _outline(footprint: tuple[tuple[float, float], ...], spacing: float) -> F64Array:
@@ -192,20 +222,29 @@ class DwaPlanner:
                                    np.abs(ws) / cfg.angular_sim_granularity) + 0.5
                         ).astype(np.intp), 1)
         kmax = int(n.max())
-        k = np.minimum(np.arange(kmax)[None, :], (n - 1)[:, None])
-        t = k * (cfg.sim_time / n)[:, None]
-        v, w = vs[:, None], ws[:, None]
-        th = pose.theta + w * t
+        # The distinct points only: step k of row r for k < n[r] (the 2-D layout pads short
+        # rows with their last point), and the current pose (k = 0) once, as row 0's.
+        nr = vs.size
+        counts = n - 1
+        counts[0] = n[0]
+        row = np.repeat(np.arange(nr), counts)
+        starts = np.cumsum(counts) - counts
+        kk = np.arange(row.size) - starts[row]
+        kk[counts[0]:] += 1
+        w_row = ws[row]
+        t = kk * (cfg.sim_time / n)[row]
+        th = pose.theta + w_row * t
         sin_th, cos_th = np.sin(th), np.cos(th)
         straight = np.abs(ws) < 1e-9
-        w_safe = np.where(straight, 1.0, ws)[:, None]
-        xs = pose.x + v / w_safe * (sin_th - math.sin(pose.theta))
-        ys = pose.y - v / w_safe * (cos_th - math.cos(pose.theta))
-        if straight.any():  # w = 0 rows: straight lines (same values as a row-wise np.where)
-            sr = np.nonzero(straight)[0]
-            vt = v[sr] * t[sr]
-            xs[sr] = pose.x + vt * math.cos(pose.theta)
-            ys[sr] = pose.y + vt * math.sin(pose.theta)
+        w_safe = np.where(straight, 1.0, ws)
+        vw = (vs / w_safe)[row]
+        xs = pose.x + vw * (sin_th - math.sin(pose.theta))
+        ys = pose.y - vw * (cos_th - math.cos(pose.theta))
+        if straight.any():  # w = 0 rows: straight lines
+            sp = np.nonzero(straight[row])[0]
+            vt = vs[row[sp]] * t[sp]
+            xs[sp] = pose.x + vt * math.cos(pose.theta)
+            ys[sp] = pose.y + vt * math.sin(pose.theta)
         ix = np.floor((xs - cm.origin_x) / res).astype(np.intp)
         iy = np.floor((ys - cm.origin_y) / res).astype(np.intp)
         inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
@@ -250,17 +289,28 @@ class DwaPlanner:
         # when that footprint already touches an obstacle cell (contact, or a noisy mark next
         # to the robot), which leaves only the blind escape reverse and can deadlock against a
         # wall; here only the motion is checked, so the robot can drive out of contact.
-        if hit.shape[1] > 1:
-            hit[:, 0] = False
-        collided = hit.view(np.uint8).max(axis=1) > 0
-        occ_cost = occ.max(axis=1)
-        last = n - 1
-        rows = np.arange(vs.size)
-        ex, ey = ix[rows, last], iy[rows, last]
-        pdist, gdist = self._distances(ex, ey, path_cells, remaining)
+        if kmax > 1:
+            hit[0] = False
+        # Row-wise: any collision, highest cost (the shared first point counts for every row).
+        if bool(counts.all()):  # rows are contiguous runs of points
+            collided = np.logical_or.reduceat(hit, starts) | hit[0]
+            occ_cost = np.maximum(np.maximum.reduceat(occ, starts), occ[0])
+        else:  # a row with n = 1 has only the shared point
+            hit_rows = np.zeros((nr, kmax), dtype=np.bool_)
+            occ_rows = np.zeros((nr, kmax))
+            hit_rows[row, kk] = hit
+            occ_rows[row, kk] = occ
+            hit_rows[:, 0] = hit[0]
+            occ_rows[:, 0] = occ[0]
+            collided = hit_rows.any(axis=1)
+            occ_cost = occ_rows.max(axis=1)
+        last = np.cumsum(counts) - 1  # each row's last point (row 0's first point if n = 1)
+        last[counts == 0] = 0
+        pdist, gdist = self._distances(ix[last], iy[last], path_cells, remaining)
         cost = cfg.pdist_scale * pdist + cfg.gdist_scale * gdist + cfg.occdist_scale * occ_cost
         cost = np.where(collided, COLLISION, cost)
-        return _Rollouts(cost, xs[rows, last], ys[rows, last], th[rows, last], xs, ys, th)
+        return _Rollouts(cost, xs[last], ys[last], th[last], pose, vs, ws, n, kmax,
+                         cfg.sim_time)
 
     @staticmethod
     def _outline_flat(cm: Costmap, x: F64Array, y: F64Array, cs: F64Array, sn: F64Array,
@@ -275,8 +325,14 @@ class DwaPlanner:
         ox, oy = outline[None, :, 0] * inv, outline[None, :, 1] * inv
         jx = np.floor(gx + (cs * ox - sn * oy)).astype(np.intp)
         jy = np.floor(gy + (sn * ox + cs * oy)).astype(np.intp)
-        ok = (jx >= 0) & (jx < cm.width) & (jy >= 0) & (jy < cm.height)
         flat = jy * cm.width + jx
+        # Every outline point is within the outline's radius of its pose: skip the per-point
+        # bounds test when all poses are that far inside the grid.
+        r = float(np.max(np.abs(outline))) * math.sqrt(2.0) * inv + 1e-6  # >= the radius
+        if gx.size and (float(gx.min()) - r >= 0.0 and float(gx.max()) + r < cm.width
+                        and float(gy.min()) - r >= 0.0 and float(gy.max()) + r < cm.height):
+            return flat, None
+        ok = (jx >= 0) & (jx < cm.width) & (jy >= 0) & (jy < cm.height)
         if bool(ok.all()):
             return flat, None
         flat[~ok] = 0
@@ -317,10 +373,25 @@ class DwaPlanner:
         # among the nearest path cells is that of the last one.
         px = path_cells[:, 0].astype(np.int32)
         py = path_cells[:, 1].astype(np.int32)
-        md = np.abs(ex.astype(np.int32)[:, None] - px[None, :])
-        md += np.abs(ey.astype(np.int32)[:, None] - py[None, :])
-        j = (path_cells.shape[0] - 1) - md[:, ::-1].argmin(axis=1)
+        qx, qy = ex.astype(np.int32), ey.astype(np.int32)
+        keep: IntArray | None = None
+        if qx.size and px.size > 16:
+            # Drop path cells that cannot be nearest to any query cell: farther (Manhattan) from
+            # the queries' bounding box than some path cell is from its farthest corner. Every
+            # nearest cell (and so every tie) survives, so the result is unchanged.
+            x0, x1, y0, y1 = int(qx.min()), int(qx.max()), int(qy.min()), int(qy.max())
+            near = (np.maximum(np.maximum(x0 - px, px - x1), 0)
+                    + np.maximum(np.maximum(y0 - py, py - y1), 0))
+            far = np.maximum(np.abs(px - x0), np.abs(px - x1)) \
+                + np.maximum(np.abs(py - y0), np.abs(py - y1))
+            keep = np.flatnonzero(near <= far.min())
+            px, py = px[keep], py[keep]
+        md = np.abs(qx[:, None] - px[None, :])
+        md += np.abs(qy[:, None] - py[None, :])
+        j = (px.size - 1) - md[:, ::-1].argmin(axis=1)
         pd = md[np.arange(md.shape[0]), j].astype(np.float64)
+        if keep is not None:
+            j = keep[j]
         return pd, pd + remaining[j]
 
     # -- path handling ------------------------------------------------------------------
@@ -346,21 +417,29 @@ class DwaPlanner:
     def _path_cells(pts: F64Array, cm: Costmap) -> tuple[IntArray, F64Array]:
         """Ordered window cells (P, 2) (ix, iy) along the polyline (densified to res / 2) and
         the 4-connected path length (cells) from each to the last one (the local goal)."""
+        px, py = pts[:, 0], pts[:, 1]
         if pts.shape[0] > 1:
-            seg = np.hypot(*np.diff(pts, axis=0).T)
-            s = np.concatenate([[0.0], np.cumsum(seg)])
+            s = np.empty(px.size)
+            s[0] = 0.0
+            np.cumsum(np.hypot(np.diff(px), np.diff(py)), out=s[1:])
             q = np.append(np.arange(0.0, s[-1], cm.resolution / 2.0), s[-1])
-            pts = np.column_stack([np.interp(q, s, pts[:, 0]), np.interp(q, s, pts[:, 1])])
-        ix, iy = cm.world_to_cell(pts[:, 0], pts[:, 1])
+            px, py = np.interp(q, s, px), np.interp(q, s, py)
+        ix = np.floor((px - cm.origin_x) / cm.resolution).astype(np.intp)
+        iy = np.floor((py - cm.origin_y) / cm.resolution).astype(np.intp)
         ok = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
-        cells = np.column_stack([ix[ok], iy[ok]])
-        if cells.shape[0] > 1:
-            new = np.ones(cells.shape[0], dtype=np.bool_)
-            new[1:] = np.any(cells[1:] != cells[:-1], axis=1)
-            cells = cells[new]
-        steps = np.abs(np.diff(cells, axis=0)).sum(axis=1).astype(np.float64)
-        remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]]) if steps.size \
-            else np.zeros(cells.shape[0])
+        if not ok.all():
+            ix, iy = ix[ok], iy[ok]
+        if ix.size > 1:  # drop consecutive repeats of a cell
+            new = np.empty(ix.size, dtype=np.bool_)
+            new[0] = True
+            np.not_equal(ix[1:], ix[:-1], out=new[1:])
+            new[1:] |= iy[1:] != iy[:-1]
+            ix, iy = ix[new], iy[new]
+        cells = np.column_stack([ix, iy])
+        remaining = np.zeros(ix.size)
+        if ix.size > 1:
+            steps = np.abs(np.diff(ix)) + np.abs(np.diff(iy))
+            np.cumsum(steps[::-1], out=remaining[-2::-1])
         return cells, remaining
 
     # -- the planner --------------------------------------------------------------------
@@ -492,7 +571,7 @@ class DwaPlanner:
             self._reset_flags(pose)
             dbg.state = "moving"
             dbg.best_cost = float(r.cost[best])
-            dbg.best_trajectory = np.column_stack([r.xs[best], r.ys[best], r.ths[best]])
+            dbg.best_trajectory = r.trajectory(best)
             return Twist2D(bv, bw), True, dbg
 
         # Nothing valid: back up slowly. The original does so even if the reverse footprint
@@ -515,7 +594,7 @@ class DwaPlanner:
             dbg.state, dbg.reason = "no_valid", "no valid trajectory"
             return Twist2D(), False, dbg
         dbg.state = "escape"
-        dbg.best_trajectory = np.column_stack([r.xs[e], r.ys[e], r.ths[e]])
+        dbg.best_trajectory = r.trajectory(e)
         return Twist2D(float(vs[e]), 0.0), True, dbg
 
     def _reset_flags(self, pose: Pose2D) -> None:

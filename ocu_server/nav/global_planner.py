@@ -77,6 +77,10 @@ class GlobalPlanner:
         self._mcp: MCP_Geometric | None = None
         self._potential: F64Array | None = None
         self._cache: tuple[F64Array, IntArray, IntArray] | None = None
+        self._tb: list[int] = []
+        self._tb_step: list[int] = []
+        self._trace_codes: IntArray = np.empty(0, dtype=np.intp)
+        self._trace_index: dict[int, int] = {}
         self.goal: tuple[float, float] | None = None
         self._goal_cell: tuple[int, int] | None = None
         self.reason = "no goal"
@@ -148,6 +152,7 @@ class GlobalPlanner:
         goal is off the map or in an obstacle."""
         self._mcp, self._potential, self.goal, self._goal_cell = None, None, None, None
         self._cache = None
+        self._trace_codes, self._trace_index = np.empty(0, dtype=np.intp), {}
         rc = self._cell(x, y)
         if not self._inside(rc):
             self.reason = "goal outside the map"
@@ -160,8 +165,12 @@ class GlobalPlanner:
                 return False
             rc = alt
         mcp = MCP_Geometric(self.traversal, fully_connected=True)
-        cum, _ = mcp.find_costs([rc])
+        cum, tb = mcp.find_costs([rc])
         self._mcp, self._potential = mcp, np.asarray(cum, dtype=np.float64)
+        # Predecessor of each cell (index into mcp.offsets; -1 at the goal): see _traceback.
+        self._tb = np.asarray(tb).ravel().tolist()
+        offs = np.asarray(mcp.offsets, dtype=np.intp)
+        self._tb_step = (offs[:, 0] * self.grid.shape[1] + offs[:, 1]).tolist()
         self.goal, self._goal_cell = (x, y), rc
         self.reason = "ok"
         return True
@@ -198,7 +207,9 @@ class GlobalPlanner:
         rc = self._start_cell(x, y)
         if rc is None or self._mcp is None or self.goal is None:
             return None
-        cells = np.asarray(self._mcp.traceback(rc), dtype=np.intp)[::-1]  # start -> goal
+        codes = self._traceback(rc)  # start -> goal
+        w = self.grid.shape[1]
+        cells = np.column_stack([codes // w, codes % w])
         pts = np.empty((cells.shape[0] + 2, 2))
         pts[1:-1, 0] = self.origin_x + (cells[:, 1] + 0.5) * self.resolution
         pts[1:-1, 1] = self.origin_y + (cells[:, 0] + 0.5) * self.resolution
@@ -207,7 +218,6 @@ class GlobalPlanner:
         self.reason = "ok"
         if not self.config.shortcut:
             return pts
-        codes = cells[:, 0] * self.grid.shape[1] + cells[:, 1]
         pts, codes, anchors = self._incremental(pts, codes)
         self._cache = (pts, codes, anchors)
         poly = pts[anchors]
@@ -215,6 +225,30 @@ class GlobalPlanner:
         s = np.concatenate([[0.0], np.cumsum(seg_len)])
         q = np.append(np.arange(0.0, s[-1], self.resolution), s[-1])
         return np.column_stack([np.interp(q, s, poly[:, 0]), np.interp(q, s, poly[:, 1])])
+
+    def _traceback(self, rc: tuple[int, int]) -> IntArray:
+        """Flat cell codes (row * width + col) of the Dijkstra path from cell ``rc`` to the goal,
+        as ``MCP.traceback`` (reversed). Follows the predecessors only until it meets the
+        previous traceback (from there on the two coincide), so re-extracting is O(new cells).
+        Hand-written: skimage's traceback always walks the whole path."""
+        code = rc[0] * self.grid.shape[1] + rc[1]
+        tb, step, index = self._tb, self._tb_step, self._trace_index
+        walked = []
+        tail = self._trace_codes[:0]
+        while True:
+            walked.append(code)
+            j = index.get(code)
+            if j is not None:
+                tail = self._trace_codes[j + 1:]
+                break
+            o = tb[code]
+            if o < 0:  # the goal (-1)
+                break
+            code -= step[o]
+        codes = np.concatenate([np.asarray(walked, dtype=np.intp), tail])
+        self._trace_codes = codes
+        self._trace_index = {c: i for i, c in enumerate(codes.tolist())}
+        return codes
 
     def _incremental(self, pts: F64Array, codes: IntArray
                      ) -> tuple[F64Array, IntArray, IntArray]:

@@ -221,8 +221,10 @@ class HumanOperator:
         self._return_at = None
         if new != sw.preferred_loa and new != STOP:
             self._return_at = ev.t + self._handback_delay()
-        if new != TELEOP:
-            self._detour = None if new == AUTO else self._detour
+        exploring = self._detour is not None or self._detour_recent(ev.t)
+        if new == AUTO and self._detour is not None:
+            self._detour = None  # the robot drives itself now: the detour is abandoned
+            self._last_detour_end = ev.t
         if ev.data.get("initiator") != "emics":
             return
         self.stats.emics_switches += 1
@@ -230,7 +232,7 @@ class HumanOperator:
             return
         if self._task is not None and new == AUTO:
             p = co.accept_prob_busy
-        elif self._detour is not None or (new == AUTO and self._detour_recent(ev.t)):
+        elif exploring and new == AUTO:
             p = co.accept_prob_exploring
         else:
             p = co.accept_prob

@@ -140,7 +140,7 @@ class SwitchingStyle(BaseModel):
                                     description="mean time spent in the non-preferred LOA (after "
                                                 "a take-over or a spontaneous switch) before "
                                                 "returning to the preferred one, s")
-    switch_rate_per_min: float = Field(0.8, ge=0.0, le=30.0,
+    switch_rate_per_min: float = Field(1.0, ge=0.0, le=30.0,
                                        description="rate of spontaneous switches to the other "
                                                    "LOA (Poisson), 1/min")
     min_dwell_s: float = Field(6.0, ge=0.0, le=120.0,

@@ -104,7 +104,7 @@ def default_distributions() -> dict[str, Distribution]:
         "switching.delegate_delay_s": _n(1.5, 0.5, 0.5, 4.0),
         "switching.notice_delay_s": _n(2.0, 0.8, 0.5, 6.0),
         "switching.handback_after_s": _n(12.0, 5.0, 3.0, 40.0),
-        "switching.switch_rate_per_min": _n(0.8, 0.4, 0.0, 2.0),
+        "switching.switch_rate_per_min": _n(1.0, 0.5, 0.0, 2.5),
         "compliance.accept_prob": _n(0.8, 0.15, 0.2, 1.0),
         "compliance.accept_prob_exploring": _n(0.2, 0.15, 0.0, 0.8),
         "compliance.revert_delay_s": _n(2.5, 0.8, 1.2, 6.0),
