@@ -30,7 +30,8 @@ def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("run", help="run one trial headless, as fast as the CPU allows",
                        description="Run one trial headless with a simulated operator and print "
                                    "its summary.")
-    p.add_argument("--arena", default="sim_maze", help="arena name or path (folder or scenario.yaml)")
+    p.add_argument("--arena", default="sim_maze",
+                   help="arena name or path (folder or scenario.yaml)")
     p.add_argument("--mode", default="autonomy", choices=["teleop", "autonomy", "hi", "mi", "ri"],
                    help="control mode (default: autonomy)")
     p.add_argument("--operator", default="waypoints", choices=OPERATOR_KINDS,
@@ -171,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ocu-sim", description="Operator Control Unit simulator for "
                                                  "variable-autonomy research.")
     parser.add_argument("--version", action="version", version=f"ocu-sim {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub: argparse._SubParsersAction[argparse.ArgumentParser] = parser.add_subparsers(
+        dest="command", required=True, parser_class=_Parser)
     _add_serve(sub)
     _add_run(sub)
     _add_arenas(sub)

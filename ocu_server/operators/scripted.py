@@ -166,6 +166,7 @@ class DelegatingOperator:
         teleop = cmd if state.loa == "teleoperation" and self._task is None else None
         if state.loa == "teleoperation" and self._task is not None:
             teleop = Twist2D(0.0, 0.0)  # busy with the task: hands off the stick
-        if goal is None and state.goal_status in ("aborted", "cancelled") and loa == "teleoperation":
+        if (goal is None and state.goal_status in ("aborted", "cancelled")
+                and loa == "teleoperation"):
             goal = route_goal(self.driver.arena, state)
         return OperatorInput(teleop=teleop, goal=goal, loa=loa, task_answer=answer)

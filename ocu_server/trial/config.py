@@ -53,9 +53,10 @@ class TrialConfig(BaseModel):
         default=0.5, gt=0.0, description="teleop command expires after this long without a "
                                          "fresh one (s); None disables")
     waypoint_radius_m: float = Field(default=0.5, gt=0.0,
-                                     description="a route waypoint counts as reached within this (m)")
-    collision_cooldown_s: float = Field(default=0.5, ge=0.0,
-                                        description="out-of-contact time that ends a collision episode")
+                                     description="a route waypoint counts as reached "
+                                                 "within this distance (m)")
+    collision_cooldown_s: float = Field(
+        default=0.5, ge=0.0, description="out-of-contact time that ends a collision episode (s)")
     max_time_s: float | None = Field(default=None, gt=0.0, description="trial time limit (s)")
 
     @model_validator(mode="after")

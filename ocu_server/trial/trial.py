@@ -105,15 +105,17 @@ class Trial:
         self.laser = Laser(arena.world, cfg.laser)
         self._laser_angles = cfg.laser.angles()
         self._noise = LaserNoise()
-        noise_regions = [r for r in sc.regions if r.kind == "laser_noise"] if cfg.laser_noise else []
+        noise_regions = ([r for r in sc.regions if r.kind == "laser_noise"]
+                         if cfg.laser_noise else [])
         self.noise_tracker = NoiseRegionTracker(noise_regions)
         self._odometry = Odometry(rng_odom)
         self._odometry.reset(start)
         self.localiser: ParticleFilter | None = None
         if cfg.localisation == "amcl":
-            self.localiser = ParticleFilter(arena.static_map, cfg.particle_filter, cfg.laser, rng_pf)
+            self.localiser = ParticleFilter(arena.static_map, cfg.particle_filter, cfg.laser,
+                                            rng_pf)
             self.localiser.reset(start)
-        self._comms = CommsChannel(rng_comms)
+        self._comms: CommsChannel[OperatorInput] = CommsChannel(rng_comms)
 
         self.autonomy = Navigator(arena.static_map, cfg.autonomy)
         self.expert = Navigator(arena.static_map, cfg.expert)
@@ -253,7 +255,7 @@ class Trial:
         """Pass operator inputs through the weak-comms channel where the robot is in one."""
         has_input = inputs is not NO_INPUT and inputs != NO_INPUT
         params = self._comms_params
-        if params is None and not self._comms.pending:
+        if params is None and self._comms.pending() == 0:
             return [inputs] if has_input else []
         if has_input:
             if params is None:
@@ -384,8 +386,7 @@ class Trial:
         sigma = self.noise_tracker.sigma_factor(t)
         if sigma > 0.0:
             ranges = LaserNoise(sigma).apply(ranges, self._rng_noise, cfg.range_min, cfg.range_max)
-        self._scan = ScanSnapshot(t=t, angle_min=float(self._laser_angles[0]),
-                                  angle_increment=float(self._laser_angles[1] - self._laser_angles[0]),
+        self._scan = ScanSnapshot(t=t, angle_min=cfg.angle_min, angle_increment=cfg.angle_increment,
                                   range_max=cfg.range_max, ranges=ranges, laser_pose=laser_pose)
         self._fresh_scan = True
 
