@@ -1,12 +1,13 @@
 """The browser OCU in real headless Chromium (Playwright): map, teleop, goals, LOA, alerts,
 camera. Every check reads the server's truth (REST / the in-process session) or canvas pixels.
 
-Screenshots of the main states go to ``test-artifacts/`` (one is copied to docs/screenshot.png).
+Screenshots of the main states go to ``test-artifacts/`` (with OCU_UPDATE_SCREENSHOT=1 one is copied to docs/screenshot.png).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import time
 from collections.abc import Callable
@@ -316,5 +317,6 @@ def test_browser_camera_iframe_connects(ocu_factory: Factory) -> None:
     o.wait_state(lambda s: s["goal_status"] == "succeeded", timeout=40, what="arrival in B")
     o.page.wait_for_timeout(2000)  # the software renderer draws the view of the victim
     shot = o.screenshot("ocu_camera")
-    shutil.copyfile(shot, DOCS_SCREENSHOT)
+    if os.environ.get("OCU_UPDATE_SCREENSHOT"):  # refresh the README picture on request only
+        shutil.copyfile(shot, DOCS_SCREENSHOT)
     assert (ARTIFACTS / "ocu_camera.png").stat().st_size > 10_000
