@@ -15,6 +15,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ocu_server import __version__
 from ocu_server.api import rest, ws
+from ocu_server.api.experimenter import install_experimenter
 from ocu_server.api.manager import SessionManager
 from ocu_server.api.settings import ServerSettings
 
@@ -57,6 +58,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
 
                 await asyncio.to_thread(close_camera, app)
             await app.state.manager.close_all()
+            app.state.experiment.close()
 
     app = FastAPI(title="ocu-sim OCU server", version=__version__, lifespan=lifespan,
                   description="Real-time Operator Control Unit sessions; WebSocket protocol v1 "
@@ -70,6 +72,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
                            allowed_hosts=["127.0.0.1", "localhost", "::1", "[::1]",
                                           *settings.allowed_hosts])
     app.include_router(rest.router)
+    install_experimenter(app, settings)
     app.include_router(ws.router)
     camera_installed = _install_camera(app, settings)
     if settings.web_dir.is_dir():

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import secrets
 import sys
 import threading
 import webbrowser
@@ -53,6 +54,8 @@ def run_server(host: str = "127.0.0.1", port: int = 8000, arena: str = "sim_maze
     if web_dir is not None:
         fields["web_dir"] = Path(web_dir)
     settings = ServerSettings(**fields)
+    if settings.experimenter_token is None:  # neither --token nor $OCU_SIM_TOKEN: a random one
+        settings = settings.model_copy(update={"experimenter_token": secrets.token_urlsafe(16)})
     from ocu_server.arena import ArenaError, load_arena
 
     try:  # fail with one clear line before the server starts, not a start-up traceback
@@ -63,6 +66,8 @@ def run_server(host: str = "127.0.0.1", port: int = 8000, arena: str = "sim_maze
     url = server_url(settings.host, settings.port)
     print(f"ocu-sim: serving arena {settings.arena!r} (mode {settings.mode}) at {url}  "
           f"[default session {settings.default_session!r}, API docs {url}docs]", flush=True)
+    print(f"ocu-sim: experimenter console {url}experimenter.html  "
+          f"[token {settings.experimenter_token}]", flush=True)
     if not settings.loopback:
         print("ocu-sim: WARNING: listening on a non-loopback address; anyone who can reach "
               "it can drive the robot", file=sys.stderr, flush=True)
@@ -91,6 +96,10 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help="open the UI in a browser")
     parser.add_argument("--no-camera", dest="camera", action="store_false",
                         help="disable the robot-camera (viser) view")
+    parser.add_argument("--db", default=None,
+                        help="experiment database (SQLite; default under the user data dir)")
+    parser.add_argument("--token", dest="experimenter_token", default=None,
+                        help="experimenter console token (default $OCU_SIM_TOKEN, else random)")
     parser.add_argument("--log-level", default="info",
                         choices=["critical", "error", "warning", "info", "debug"])
 
@@ -100,8 +109,19 @@ def serve_from_args(args: argparse.Namespace) -> int:
     run_server(host=args.host, port=args.port, arena=args.arena, mode=args.mode,
                switcher=args.switcher, open_browser=args.open_browser, seed=args.seed,
                sim_rate_hz=args.sim_rate_hz, web_dir=args.web_dir, log_level=args.log_level,
-               time_scale=args.time_scale, camera=args.camera)
+               time_scale=args.time_scale, camera=args.camera,
+               **_experiment_args(args))
     return 0
+
+
+def _experiment_args(args: argparse.Namespace) -> dict[str, Any]:
+    """``--db`` / ``--token`` as settings fields (omitted when not given: the defaults apply)."""
+    out: dict[str, Any] = {}
+    if getattr(args, "db", None):
+        out["db"] = Path(args.db)
+    if getattr(args, "experimenter_token", None):
+        out["experimenter_token"] = args.experimenter_token
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

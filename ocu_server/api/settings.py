@@ -56,6 +56,11 @@ class ServerSettings(BaseModel):
     open_browser: bool = False
     camera: bool = True  # the robot-camera view (``api/camera.py``, needs the optional viser)
     log_level: str = "info"
+    # Experiments (``api/experimenter.py``): the SQLite file (None: the user's data directory)
+    # and the console's bearer token (None: ``$OCU_SIM_TOKEN``, else a random one at start-up).
+    db: Path | None = None
+    experimenter_token: str | None = Field(
+        default_factory=lambda: os.environ.get("OCU_SIM_TOKEN") or None, min_length=8)
 
     @property
     def loopback(self) -> bool:

@@ -1,0 +1,414 @@
+"""The experimenter console's REST API under ``/api/experiment`` (token-protected).
+
+Every endpoint needs ``Authorization: Bearer <token>`` (``ServerSettings.experimenter_token``;
+401 otherwise). The one exception to "the experimenter's token" is the participant's NASA-TLX:
+``POST /api/experiment/trials/{id}/tlx`` also accepts the one-time token that came with that
+trial's ``task_prompt`` of kind ``tlx`` (valid for that trial's TLX only).
+
+A started trial runs as a live session (``SessionManager.adopt``) whose tick listener feeds the
+trial's :class:`~ocu_server.experiment.recorder.TrialRecorder`; when the Trial ends the trial is
+completed in the store and the session's clients get the TLX prompt (docs/protocol.md).
+Everything here runs on the server's event loop, between ticks, so the Store (one SQLite
+connection) is never used concurrently.
+
+Errors: a :class:`StudyError` is answered as JSON ``{"code", "message"}`` with 404 (unknown
+study/participant/trial), 422 (malformed input: bad code, bad TLX, bad study) or 409 (refused
+now: out of order, a trial already running, wrong status); nothing was written.
+"""
+
+from __future__ import annotations
+
+import logging
+import secrets
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Request
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from ocu_server.api.manager import SessionLimitError, SessionManager
+from ocu_server.api.protocol import TaskPromptMessage
+from ocu_server.api.session import Session
+from ocu_server.api.settings import ServerSettings
+from ocu_server.experiment.errors import StudyError
+from ocu_server.experiment.service import (
+    AbortTrial,
+    ExperimentService,
+    MarkEvent,
+    ParticipantOut,
+    RegisterParticipant,
+    StartTrial,
+    StudyStatusOut,
+    TlxOut,
+    TrialOut,
+    Trigger,
+)
+from ocu_server.experiment.session import PreparedTrial
+from ocu_server.experiment.store import Store
+from ocu_server.experiment.study import parse_study
+from ocu_server.trial.types import Event, TrialState
+
+__all__ = ["ExperimentState", "LiveTrial", "install_experimenter", "router",
+           "status_for_error", "tlx_prompt"]
+
+log = logging.getLogger("ocu_server.api")
+
+NOT_FOUND = frozenset(("unknown_study", "unknown_participant", "unknown_trial",
+                       "unknown_condition"))
+MALFORMED = frozenset(("bad_participant_code", "bad_tlx", "bad_answer", "bad_study",
+                       "export_format"))
+
+
+def status_for_error(exc: StudyError) -> int:
+    """HTTP status of a refused experiment operation."""
+    if exc.code in NOT_FOUND:
+        return 404
+    if exc.code in MALFORMED:
+        return 422
+    return 409
+
+
+@dataclass
+class LiveTrial:
+    """A study trial running as a live session."""
+
+    run: PreparedTrial
+    session: Session
+    study: str
+    tlx_token: str = field(default_factory=lambda: secrets.token_urlsafe(16))
+    finished: bool = False
+    initial_prompts: list[dict[str, Any]] = field(default_factory=list)
+    prompts_sent: bool = False
+
+    @property
+    def trial_id(self) -> int:
+        return self.run.record.id
+
+
+class ExperimentState:
+    """The experiment side of one server: the Store (opened lazily on the event loop), the
+    service over it, the token and the live study trials (by trial id)."""
+
+    def __init__(self, settings: ServerSettings) -> None:
+        self.settings = settings
+        self.token: str = settings.experimenter_token or secrets.token_urlsafe(16)
+        self._store: Store | None = None
+        self.live: dict[int, LiveTrial] = {}
+
+    @property
+    def store(self) -> Store:
+        if self._store is None:
+            # One connection used only from the event loop (requests and tick listeners).
+            self._store = Store(self.settings.db, check_same_thread=False)
+        return self._store
+
+    @property
+    def service(self) -> ExperimentService:
+        return ExperimentService(self.store)
+
+    def close(self) -> None:
+        if self._store is not None:
+            self._store.close()
+            self._store = None
+
+    def live_for(self, trial_id: int) -> LiveTrial:
+        lt = self.live.get(trial_id)
+        if lt is None or lt.finished:
+            tr = self.store.get_trial(trial_id)  # unknown -> 404
+            raise StudyError("bad_status", f"trial {trial_id} is {tr.status}, not running live")
+        return lt
+
+    def session_of(self, trial_id: int) -> str | None:
+        lt = self.live.get(trial_id)
+        return None if lt is None else lt.session.id
+
+
+def tlx_prompt(trial_id: int, token: str, form: dict[str, Any]) -> dict[str, Any]:
+    """The ``task_prompt`` (kind ``tlx``) the participant's OCU gets when a study trial ends."""
+    return {"id": f"tlx-{trial_id}", "kind": "tlx", "trial_id": trial_id,
+            "question": "How was the workload of this trial? (NASA-TLX)", "form": form,
+            "submit": f"/api/experiment/trials/{trial_id}/tlx", "token": token}
+
+
+def _send_prompt(session: Session, prompt: dict[str, Any]) -> None:
+    t = session.latest.t if session.latest is not None else 0.0
+    text = TaskPromptMessage(t=round(t, 4), prompt=prompt).model_dump_json()
+    for c in list(session.clients.values()):
+        c.send(text)
+
+
+# -------------------------------------------------------------------------- auth
+def _state(request: Request) -> ExperimentState:
+    st: ExperimentState = request.app.state.experiment
+    return st
+
+
+def _bearer(authorization: str | None) -> str | None:
+    if not authorization:
+        return None
+    scheme, _, value = authorization.partition(" ")
+    return value.strip() if scheme.lower() == "bearer" and value.strip() else None
+
+
+def _unauthorized() -> HTTPException:
+    return HTTPException(401, "missing or wrong experimenter token "
+                              "(Authorization: Bearer <token>)",
+                         headers={"WWW-Authenticate": "Bearer"})
+
+
+def require_token(request: Request,
+                  authorization: Annotated[str | None, Header()] = None) -> None:
+    """The experimenter's token, compared in constant time."""
+    got = _bearer(authorization)
+    if got is None or not secrets.compare_digest(got.encode(), _state(request).token.encode()):
+        raise _unauthorized()
+
+
+Auth = Depends(require_token)
+router = APIRouter(prefix="/api/experiment", tags=["experiment"])
+
+
+# -------------------------------------------------------------------------- bodies
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class StartBody(_Body):
+    trial_id: int | None = Field(None, ge=1)
+    force: bool = False
+
+
+class StartedOut(BaseModel):
+    trial: TrialOut
+    session: str
+    ws: str
+    watch: str
+
+
+class StudySummary(BaseModel):
+    name: str
+    description: str
+    design: str
+    conditions: list[str]
+    participants: int
+
+
+class LiveStatusOut(StudyStatusOut):
+    live: dict[int, str]  # running trial id -> session id
+
+
+# -------------------------------------------------------------------------- studies
+@router.get("/studies", dependencies=[Auth])
+async def list_studies(request: Request) -> list[StudySummary]:
+    st = _state(request)
+    return [StudySummary(name=s.name, description=s.definition.description,
+                         design=s.definition.design,
+                         conditions=[c.name for c in s.definition.conditions],
+                         participants=len(st.store.list_participants(s.name)))
+            for s in st.store.list_studies()]
+
+
+@router.post("/studies", status_code=201, dependencies=[Auth])
+async def create_study(request: Request, body: dict[str, Any]) -> LiveStatusOut:
+    """Create a study from its definition (the YAML of ``ocu-sim study create`` as JSON)."""
+    st = _state(request)
+    st.store.create_study(parse_study(body, source="request"))
+    return _status(st, str(body["name"]))
+
+
+def _status(st: ExperimentState, study: str) -> LiveStatusOut:
+    base = st.service.status(study)
+    live = {tid: lt.session.id for tid, lt in st.live.items()
+            if not lt.finished and lt.study == study}
+    return LiveStatusOut(**base.model_dump(), live=live)
+
+
+@router.get("/studies/{study}", dependencies=[Auth])
+async def study_status(request: Request, study: str) -> LiveStatusOut:
+    """Participants with their assigned order, trial statuses and the live sessions."""
+    return _status(_state(request), study)
+
+
+@router.post("/studies/{study}/participants", status_code=201, dependencies=[Auth])
+async def register(request: Request, study: str, body: dict[str, Any]) -> ParticipantOut:
+    """Register a pseudonymous participant (``{"code": "P07"}``); plans their trials."""
+    code = body.get("code")
+    extra = set(body) - {"code"}
+    if not isinstance(code, str) or extra:
+        raise StudyError("bad_participant_code", "the body must be {\"code\": \"<code>\"}")
+    from ocu_server.experiment.study import check_participant_code
+
+    check_participant_code(code)
+    return _state(request).service.register(study, RegisterParticipant(code=code))
+
+
+@router.get("/studies/{study}/participants/{code}", dependencies=[Auth])
+async def participant(request: Request, study: str, code: str) -> ParticipantOut:
+    return _state(request).service.participant(study, code)
+
+
+@router.post("/studies/{study}/participants/{code}/start", status_code=201,
+             dependencies=[Auth])
+async def start_trial(request: Request, study: str, code: str,
+                      body: StartBody | None = None) -> StartedOut:
+    """Start the participant's next trial in the assigned order (or ``trial_id``, which must
+    be next unless ``force``) as a live session; 409 when out of order or one is running."""
+    st = _state(request)
+    manager: SessionManager = request.app.state.manager
+    settings: ServerSettings = request.app.state.settings
+    b = body or StartBody()
+    if len(manager.sessions) >= settings.max_sessions:
+        raise HTTPException(429, f"at most {settings.max_sessions} sessions")
+    # A finished trial's session (kept for its TLX prompt) makes way for the next one.
+    for tid, lt in list(st.live.items()):
+        if lt.finished and lt.study == study and lt.run.record.participant == code:
+            del st.live[tid]
+            await manager.delete(lt.session.id)
+    run = st.service.start(study, StartTrial(participant=code, trial_id=b.trial_id,
+                                             force=b.force),
+                           config_override={"sim_rate_hz": settings.sim_rate_hz})
+    tid = run.record.id
+    cfg = run.trial.config
+    try:
+        session = await manager.adopt(run.trial, run.trial.arena, arena_name=run.record.arena,
+                                      mode=str(getattr(cfg.mode, "value", cfg.mode)),
+                                      switcher=str(cfg.switcher), seed=int(run.record.seed or 0),
+                                      session_id=f"trial-{tid}")
+    except (SessionLimitError, ValueError) as exc:
+        st.service.abort(run, AbortTrial(reason=f"could not start the session: {exc}"))
+        raise HTTPException(429 if isinstance(exc, SessionLimitError) else 409,
+                            str(exc)) from None
+    lt = LiveTrial(run=run, session=session, study=study)
+    lt.initial_prompts = [e.data for e in run.trial.events if e.type == "task_prompt"] \
+        if run.is_baseline else []
+    st.live[tid] = lt
+    session.tick_listeners.append(lambda s, ev: _on_tick(st, lt, s, ev))
+    session.close_listeners.append(lambda _s: _on_close(st, lt))
+    run.recorder.mark(run.trial.t, "trial_start", note="started from the console")
+    return StartedOut(trial=TrialOut.of(st.store.get_trial(tid)), session=session.id,
+                      ws=f"/ws/sessions/{session.id}",
+                      watch=f"/?session={session.id}&role=observer")
+
+
+def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
+             events: list[Event]) -> None:
+    """Record one tick; complete the trial in the store when the Trial ends."""
+    if lt.finished:
+        return
+    if lt.initial_prompts and not lt.prompts_sent and lt.session.driver is not None:
+        lt.prompts_sent = True  # a baseline's task was opened before anyone was connected
+        for p in lt.initial_prompts:
+            _send_prompt(lt.session, p)
+    lt.run.recorder.record(state, events)
+    if lt.run.done:
+        lt.finished = True
+        lt.run.recorder.mark(state.t, "trial_end", note=lt.run.end_reason)
+        st.service.complete(lt.run)
+        _send_prompt(lt.session, tlx_prompt(lt.trial_id, lt.tlx_token, st.service.tlx_form()))
+
+
+def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
+    """The session stopped (deleted, server shutdown) while the trial ran: abort it."""
+    if not lt.finished:
+        lt.finished = True
+        try:
+            st.service.abort(lt.run, AbortTrial(reason="the live session was closed"))
+        except StudyError as exc:
+            log.warning("trial %s: %s", lt.trial_id, exc)
+
+
+# -------------------------------------------------------------------------- live trials
+@router.get("/trials/{trial_id}", dependencies=[Auth])
+async def trial(request: Request, trial_id: int) -> dict[str, Any]:
+    st = _state(request)
+    out = TrialOut.of(st.store.get_trial(trial_id)).model_dump()
+    lt = st.live.get(trial_id)
+    out["session"] = None if lt is None else lt.session.id
+    out["live"] = lt is not None and not lt.finished
+    return out
+
+
+@router.post("/trials/{trial_id}/abort", dependencies=[Auth])
+async def abort(request: Request, trial_id: int, body: AbortTrial | None = None) -> TrialOut:
+    """Abort a running trial (it can be retried); its session is closed."""
+    st = _state(request)
+    manager: SessionManager = request.app.state.manager
+    lt = st.live_for(trial_id)
+    out = st.service.abort(lt.run, body or AbortTrial())
+    lt.finished = True
+    st.live.pop(trial_id, None)
+    await manager.delete(lt.session.id)
+    return out
+
+
+@router.post("/trials/{trial_id}/retry", status_code=201, dependencies=[Auth])
+async def retry(request: Request, trial_id: int) -> TrialOut:
+    """Plan a new attempt of an aborted or incomplete trial."""
+    return _state(request).service.retry(trial_id)
+
+
+@router.post("/trials/{trial_id}/mark", status_code=204, dependencies=[Auth])
+async def mark(request: Request, trial_id: int, body: MarkEvent) -> None:
+    """A hand mark: ``trial_start``, ``trial_end``, ``task_start``, ``task_end``, ``note``."""
+    st = _state(request)
+    st.service.mark(st.live_for(trial_id).run, body)
+
+
+@router.post("/trials/{trial_id}/trigger", dependencies=[Auth])
+async def trigger(request: Request, trial_id: int, body: Trigger) -> dict[str, Any]:
+    """Trigger laser noise or a secondary task now; a task prompt goes to the session."""
+    st = _state(request)
+    lt = st.live_for(trial_id)
+    prompt = st.service.trigger(lt.run, body)
+    if prompt is not None:
+        _send_prompt(lt.session, prompt)
+    return {"kind": body.kind, "prompt_id": None if prompt is None else prompt.get("id")}
+
+
+@router.get("/tlx-form", dependencies=[Auth])
+async def tlx_form(request: Request) -> dict[str, Any]:
+    return _state(request).service.tlx_form()
+
+
+@router.post("/trials/{trial_id}/tlx", status_code=201)
+async def submit_tlx(request: Request, trial_id: int, body: dict[str, Any],
+                     authorization: Annotated[str | None, Header()] = None) -> TlxOut:
+    """Store a finished trial's NASA-TLX (validated; one per trial). Token: the
+    experimenter's, or the one-time token of that trial's ``tlx`` prompt."""
+    st = _state(request)
+    got = _bearer(authorization)
+    lt = st.live.get(trial_id)
+    ok = got is not None and (
+        secrets.compare_digest(got.encode(), st.token.encode())
+        or (lt is not None and secrets.compare_digest(got.encode(), lt.tlx_token.encode())))
+    if not ok:
+        raise _unauthorized()
+    return st.service.submit_tlx(trial_id, body)
+
+
+@router.get("/trials/{trial_id}/metrics", dependencies=[Auth])
+async def metrics(request: Request, trial_id: int) -> dict[str, Any]:
+    """Per-trial metrics from the stored log (JSON-ready)."""
+    import json
+
+    from ocu_server.experiment.store import to_json
+
+    out: dict[str, Any] = json.loads(to_json(_state(request).service.metrics(trial_id)))
+    return out
+
+
+# -------------------------------------------------------------------------- wiring
+async def _study_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StudyError)
+    return JSONResponse({"code": exc.code, "message": exc.message},
+                        status_code=status_for_error(exc))
+
+
+def install_experimenter(app: FastAPI, settings: ServerSettings) -> ExperimentState:
+    """Add the router, the StudyError handler and ``app.state.experiment``."""
+    state = ExperimentState(settings)
+    app.state.experiment = state
+    app.add_exception_handler(StudyError, _study_error)
+    app.include_router(router)
+    return state
