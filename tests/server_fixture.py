@@ -81,7 +81,16 @@ def run(coro: Coroutine[Any, Any, T], timeout: float = 60.0) -> T:
     async def guarded() -> T:
         return await asyncio.wait_for(coro, timeout)
 
-    return asyncio.run(guarded())
+    try:
+        asyncio.get_running_loop()
+    except RuntimeError:
+        return asyncio.run(guarded())
+    # An event loop already runs in this thread (Playwright's sync API keeps one for its
+    # session-scoped browser): run the scenario on its own loop in a worker thread.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        return pool.submit(asyncio.run, guarded()).result()
 
 
 def test_settings(**overrides: Any) -> ServerSettings:

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from server_fixture import run
 
 from ocu_server.api.encode import event_messages, jsonable, path_msg, scan_msg
 from ocu_server.api.protocol import (
@@ -296,5 +297,5 @@ def test_server_protocol_sender_gives_up_on_a_stuck_client(monkeypatch: pytest.M
         c.send("hello")
         await asyncio.wait_for(c.run_sender(stuck, close), 5.0)
 
-    asyncio.run(scenario())
+    run(scenario(), timeout=10.0)
     assert closed == [CLOSE_TOO_SLOW]

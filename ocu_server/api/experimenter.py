@@ -80,6 +80,8 @@ class LiveTrial:
     finished: bool = False
     initial_prompts: list[dict[str, Any]] = field(default_factory=list)
     prompts_sent: bool = False
+    tlx: dict[str, Any] | None = None  # the TLX prompt, until the TLX is stored
+    tlx_sent_to: set[str] = field(default_factory=set)  # client ids
 
     @property
     def trial_id(self) -> int:
@@ -295,6 +297,8 @@ def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
              events: list[Event]) -> None:
     """Record one tick; complete the trial in the store when the Trial ends."""
     if lt.finished:
+        if lt.tlx is not None and len(lt.tlx_sent_to) != len(lt.session.clients):
+            _send_tlx(lt)  # a client that (re)joined after the end gets the TLX too
         return
     if lt.initial_prompts and not lt.prompts_sent and lt.session.driver is not None:
         lt.prompts_sent = True  # a baseline's task was opened before anyone was connected
@@ -305,7 +309,20 @@ def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
         lt.finished = True
         lt.run.recorder.mark(state.t, "trial_end", note=lt.run.end_reason)
         st.service.complete(lt.run)
-        _send_prompt(lt.session, tlx_prompt(lt.trial_id, lt.tlx_token, st.service.tlx_form()))
+        lt.tlx = tlx_prompt(lt.trial_id, lt.tlx_token, st.service.tlx_form())
+        _send_tlx(lt)
+
+
+def _send_tlx(lt: LiveTrial) -> None:
+    """The TLX prompt to every client of the session that has not had it yet."""
+    if lt.tlx is None:
+        return
+    t = lt.session.latest.t if lt.session.latest is not None else 0.0
+    text = TaskPromptMessage(t=round(t, 4), prompt=lt.tlx).model_dump_json()
+    for cid, c in list(lt.session.clients.items()):
+        if cid not in lt.tlx_sent_to:
+            c.send(text)
+    lt.tlx_sent_to = set(lt.session.clients)
 
 
 def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
@@ -384,7 +401,10 @@ async def submit_tlx(request: Request, trial_id: int, body: dict[str, Any],
         or (lt is not None and secrets.compare_digest(got.encode(), lt.tlx_token.encode())))
     if not ok:
         raise _unauthorized()
-    return st.service.submit_tlx(trial_id, body)
+    out = st.service.submit_tlx(trial_id, body)
+    if lt is not None:
+        lt.tlx = None  # stored: no more prompts to late joiners
+    return out
 
 
 @router.get("/trials/{trial_id}/metrics", dependencies=[Auth])

@@ -7,6 +7,7 @@ import { Connection } from "./connection.js";
 import { MapView } from "./mapview.js";
 import { StatusPanel, TaskPanel, WhyPanel } from "./panels.js";
 import { Teleop } from "./teleop.js";
+import { TlxDialog } from "./tlx.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -49,6 +50,8 @@ async function loadStartScreen() {
   $("start-form").addEventListener("submit", (e) => { e.preventDefault(); join(sessionSel.value); });
   $("join-btn").addEventListener("click", () => join(sessionSel.value));
   $("create-btn").addEventListener("click", create);
+  // ?join=1 (links of the experimenter console): join the given session at once.
+  if (params.get("join") === "1" && wanted) join(wanted);
 }
 
 async function create() {
@@ -116,6 +119,8 @@ ui.map = map;
 ui.teleop = teleop;
 ui.alerts = alerts;
 ui.task = taskPanel;
+const tlx = new TlxDialog();
+ui.tlx = tlx;
 
 function r4(x) { return Math.round(x * 1e4) / 1e4; }
 
@@ -251,7 +256,15 @@ function onMessage(m) {
     case "collision":
       alerts.toast({ title: "Collision", body: `total ${m.count ?? "?"}`, kind: "error", ms: 3000 });
       break;
-    case "task_prompt": taskPanel.show(m.prompt); break;
+    case "task_prompt":
+      if (m.prompt && m.prompt.kind === "tlx") {
+        // The questionnaire is the participant's (the driver); observers are only told.
+        if (ui.role === "driver") { teleop.releaseAll(); tlx.show(m.prompt); }
+        else alerts.toast({ title: "Trial ended", body: "the participant fills in the NASA-TLX", ms: 6000 });
+      } else {
+        taskPanel.show(m.prompt);
+      }
+      break;
     case "event":
       if (m.name === "task_answer_refused") {
         alerts.toast({ title: "Answer not accepted", body: (m.data && m.data.reason) || "",

@@ -1,0 +1,55 @@
+"""Benchmark: a simulated study (default 16 participants x HI/MI/RI on sim_maze, human
+operator model, AMCL localisation) run by ``run_batch``; prints wall time, trials/minute,
+CPU time, mean CPU per trial and the simulated-to-wall factor. ``--participants`` runs a
+smaller study and extrapolates linearly to 16 participants (said so in the output).
+
+    .venv/bin/python benchmarks/bench_batch.py [--participants N] [--workers W]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+from ocu_server.experiment.batch import ProgressBar, run_batch
+from ocu_server.experiment.study import parse_study
+
+FULL = 16
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--participants", type=int, default=FULL)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--time-limit", type=float, default=900.0, help="trial limit (s)")
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    study = parse_study({
+        "name": "bench", "arena": "sim_maze", "design": "latin_square",
+        "conditions": [{"name": "HI", "mode": "hi", "switcher": "none"},
+                       {"name": "MI", "mode": "mi", "switcher": "fuzzy"},
+                       {"name": "RI", "mode": "ri", "switcher": "none"}],
+        "training": None, "trial_time_limit_s": args.time_limit})
+    with tempfile.TemporaryDirectory() as tmp:
+        bar = ProgressBar(args.participants * 3, "bench")
+        cpu0 = time.process_time()
+        res = run_batch(Path(tmp) / "bench.sqlite3", study, args.participants,
+                        seed=args.seed, workers=args.workers, progress=bar)
+        bar.close()
+        parent_cpu = time.process_time() - cpu0
+    rate = res.trials / res.wall_s * 60.0
+    print(f"{res.trials} trials ({args.participants} participants x 3), workers "
+          f"{args.workers}: wall {res.wall_s:.1f} s, {rate:.1f} trials/min; CPU "
+          f"{res.cpu_s:.1f} s in workers + {parent_cpu:.1f} s parent; simulated "
+          f"{res.sim_time_s:.0f} s ({res.sim_time_s / res.wall_s:.0f}x real time); "
+          f"mean CPU per trial {res.cpu_s / max(res.trials, 1):.2f} s")
+    if args.participants != FULL:
+        scale = FULL / args.participants
+        print(f"EXTRAPOLATED to {FULL} participants (linear): wall "
+              f"{res.wall_s * scale:.0f} s, CPU {res.cpu_s * scale:.0f} s")
+
+
+if __name__ == "__main__":
+    main()

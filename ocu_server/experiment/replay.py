@@ -1,0 +1,156 @@
+"""Replay a logged trial's switcher inputs through any switcher configuration.
+
+What the live Trial feeds its switcher at simulation tick ``k`` (a switcher tick, ``k`` a
+multiple of ``sim_rate_hz / rate_hz``; see ``Trial.step``):
+
+- ``cmd_v``: the command of the PREVIOUS tick (``Trial._cmd`` before this tick's mux select) =
+  the ``cmd_v`` of sample row ``tick == k`` (the state after step ``k - 1``); 0 at ``k = 0``.
+  It already includes the effect of earlier LOA switches (zero on the change tick, the other
+  agent's command afterwards), so a replay needs no robot model;
+- ``expert_v``: the expert's command computed on this tick (the navigation step runs before the
+  switcher on every switcher tick and nothing changes it later in the tick) = the ``expert_v``
+  of sample row ``tick == k + 1``; NaN there (no expert command) means 0 m/s;
+- ``goal_active``: on a switcher tick the expert has a command iff the goal is active, so
+  ``goal_active = expert_v is not NaN`` in row ``k + 1``.
+
+Row ``k`` is written with ``t = k / sim_rate_hz`` (s), the time the live switcher stamped its
+``loa_changed`` event with (rounded to 1e-9 s like the Trial's events). This needs a sample
+for EVERY simulation tick — the recorder's default (``sample_every = 1``); a log with gaps is
+refused (:class:`ReplayError`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ocu_server.experiment.errors import StudyError
+from ocu_server.experiment.store import Store, TrialLog
+from ocu_server.switching import (
+    Emics,
+    EmicsConfig,
+    SwitchDecision,
+    ThresholdConfig,
+    ThresholdSwitcher,
+)
+from ocu_server.trial.config import TrialConfig
+
+__all__ = [
+    "ReplayError",
+    "ReplayInputs",
+    "ReplayResult",
+    "SwitcherConfig",
+    "logged_switch_times",
+    "replay_inputs",
+    "replay_trial",
+    "run_switcher",
+    "switcher_config_of",
+]
+
+SwitcherConfig = EmicsConfig | ThresholdConfig
+F64 = npt.NDArray[np.float64]
+
+
+class ReplayError(StudyError):
+    """The log cannot be replayed (missing samples, incompatible rates)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__("replay", message)
+
+
+@dataclass(frozen=True)
+class ReplayInputs:
+    """Per-simulation-tick switcher inputs of a trial: index ``k`` = tick ``k``.
+
+    ``t`` (s), ``expert_v`` and ``cmd_v`` (m/s, as the switcher would see them at tick ``k``),
+    ``goal_active``; ``sim_rate_hz`` of the trial."""
+
+    t: F64
+    expert_v: F64
+    cmd_v: F64
+    goal_active: npt.NDArray[np.bool_]
+    sim_rate_hz: float
+    nav_rate_hz: float
+
+    def at_rate(self, rate_hz: float) -> tuple[F64, F64, F64, npt.NDArray[np.bool_]]:
+        """The inputs at the ticks of a switcher running at ``rate_hz`` (t, expert, cmd, goal)."""
+        every = self.sim_rate_hz / rate_hz
+        nav = self.sim_rate_hz / self.nav_rate_hz
+        if abs(every - round(every)) > 1e-9 or round(every) % round(nav) != 0:
+            raise ReplayError(f"switcher rate {rate_hz} Hz is not a sub-rate of the navigation "
+                              f"rate {self.nav_rate_hz} Hz at {self.sim_rate_hz} Hz")
+        sl = slice(0, None, round(every))
+        return self.t[sl], self.expert_v[sl], self.cmd_v[sl], self.goal_active[sl]
+
+
+@dataclass
+class ReplayResult:
+    """Predicted switch times (s, sim time) and every decision (one per switcher tick)."""
+
+    predicted_switch_times: list[float]
+    decisions: list[SwitchDecision] = field(default_factory=list)
+
+
+def replay_inputs(log: TrialLog) -> ReplayInputs:
+    """Rebuild the switcher's per-tick inputs from a trial log (see the module docstring)."""
+    cfg = TrialConfig.model_validate(log.trial.config or {})
+    s = log.samples
+    ticks = s["tick"]
+    n = len(ticks)
+    if n == 0:
+        raise ReplayError(f"trial {log.trial.id} has no samples")
+    if ticks[0] != 1 or np.any(np.diff(ticks) != 1):
+        raise ReplayError(f"trial {log.trial.id}: samples are not one per simulation tick "
+                          "(record with sample_every=1 to replay)")
+    # Index k = simulation tick k = 0..n-1 (the step that produced sample row k + 1).
+    cmd = np.concatenate(([0.0], s["cmd_v"][:-1]))
+    expert_raw = s["expert_v"]
+    goal = ~np.isnan(expert_raw)
+    expert = np.where(goal, expert_raw, 0.0)
+    t: F64 = np.round(np.concatenate(([0.0], s["t"][:-1])), 9).astype(np.float64)
+    return ReplayInputs(t, expert.astype(np.float64), cmd.astype(np.float64), goal,
+                        cfg.sim_rate_hz, cfg.nav_rate_hz)
+
+
+def switcher_config_of(log: TrialLog, kind: str | None = None) -> SwitcherConfig:
+    """The switcher configuration a trial ran with (``kind`` None = its own switcher; a trial
+    without one gives the default EMICS configuration it carried)."""
+    cfg = TrialConfig.model_validate(log.trial.config or {})
+    k = kind or cfg.switcher
+    return cfg.threshold if k == "threshold" else cfg.emics
+
+
+def run_switcher(inputs: ReplayInputs, config: SwitcherConfig, keep_decisions: bool = True
+                 ) -> ReplayResult:
+    """Feed ``inputs`` through a fresh switcher built from ``config``."""
+    sw: Emics | ThresholdSwitcher = (ThresholdSwitcher(config)
+                                     if isinstance(config, ThresholdConfig) else Emics(config))
+    t, ev, cv, ga = inputs.at_rate(config.rate_hz)
+    times: list[float] = []
+    decisions: list[SwitchDecision] = []
+    update = sw.update
+    for i in range(len(t)):
+        d = update(float(ev[i]), float(cv[i]), bool(ga[i]))
+        if d.switch:
+            times.append(float(t[i]))
+        if keep_decisions:
+            decisions.append(d)
+    return ReplayResult(times, decisions)
+
+
+def replay_trial(store: Store, trial_id: int, switcher_config: SwitcherConfig | None = None,
+                 keep_decisions: bool = True) -> ReplayResult:
+    """Replay trial ``trial_id``'s logged inputs through ``switcher_config`` (None = the
+    trial's own switcher configuration)."""
+    log = store.load_log(trial_id)
+    config = switcher_config if switcher_config is not None else switcher_config_of(log)
+    return run_switcher(replay_inputs(log), config, keep_decisions)
+
+
+def logged_switch_times(log: TrialLog | Any, initiator: str = "emics") -> list[float]:
+    """Times (s) of the logged ``loa_changed`` events by ``initiator``."""
+    return [float(e["t"]) for e in log.events
+            if e["type"] == "loa_changed" and e.get("initiator") == initiator]

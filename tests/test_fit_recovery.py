@@ -1,0 +1,78 @@
+"""Fitting: the matching cost, grid parsing, and recovery of known parameters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ocu_server.experiment.executor import ProcessExecutor
+from ocu_server.experiment.fit import (
+    FitTrial,
+    evaluate_grid,
+    fit_trials,
+    match_cost,
+    parse_grid,
+)
+from ocu_server.experiment.replay import ReplayInputs, run_switcher
+from ocu_server.switching import ThresholdConfig
+
+
+def _synthetic(seed: int, n_ticks: int = 6000) -> ReplayInputs:
+    """Recorded-like inputs at 20 Hz: expert 0.3 m/s, operator lagging by piecewise-constant
+    errors (0..0.16 m/s) plus noise."""
+    rng = np.random.default_rng(seed)
+    err = np.repeat(rng.uniform(0.0, 0.16, 200), rng.integers(20, 200, 200))[:n_ticks]
+    expert = np.full(n_ticks, 0.3)
+    cmd = expert - err + rng.normal(0.0, 0.01, n_ticks)
+    return ReplayInputs(np.arange(n_ticks) / 20.0, expert, cmd, np.ones(n_ticks, bool),
+                        20.0, 10.0)
+
+
+def test_match_cost_closed_forms() -> None:
+    # two matches (0.5 + 0.25), one prediction outside every window (penalty 10)
+    assert match_cost([10.5, 20.25, 40.0], [10.0, 20.0], 2.0, 10.0) == pytest.approx(10.75)
+    # a missed operator switch costs the window; no operator switches: penalties only
+    assert match_cost([], [5.0, 9.0], 2.0, 10.0) == pytest.approx(4.0)
+    assert match_cost([1.0, 2.0], [], 2.0, 10.0) == pytest.approx(20.0)
+    # one prediction between two switches serves only one; the other is missed
+    assert match_cost([11.0], [10.0, 12.5], 2.0, 10.0) == pytest.approx(1.0 + 2.0)
+    # a second prediction inside a matched window is neither matched nor penalised
+    assert match_cost([10.0, 10.5], [10.0], 2.0, 10.0) == pytest.approx(0.0)
+
+
+def test_parse_grid() -> None:
+    g = parse_grid("alpha=0.02:0.1:0.01,threshold=0.05:0.09:0.005")
+    assert g["alpha"] == pytest.approx(list(np.linspace(0.02, 0.1, 9)))
+    assert len(g["threshold"]) == 9 and g["threshold"][-1] == pytest.approx(0.09)
+    assert parse_grid("alpha=0.06") == {"alpha": [0.06]}
+    with pytest.raises(ValueError):
+        parse_grid("alpha=0.1:0.02:0.01")
+    with pytest.raises(ValueError):
+        parse_grid("alpha")
+
+
+def test_fit_recovers_known_parameters() -> None:
+    truth = ThresholdConfig(alpha=0.06, threshold=0.07)
+    trials = []
+    for s in range(4):
+        inp = _synthetic(s)
+        times = run_switcher(inp, truth, keep_decisions=False).predicted_switch_times
+        assert len(times) >= 10
+        trials.append(FitTrial(f"syn{s}", inp, ThresholdConfig(), tuple(times)))
+    grid = parse_grid("alpha=0.02:0.1:0.01,threshold=0.05:0.09:0.005")
+    res = fit_trials(trials, grid, window=2.0, penalty=5.0)
+    assert res.best == pytest.approx({"alpha": 0.06, "threshold": 0.07})
+    assert res.best_cost == 0.0
+    assert res.cost.shape == (9, 9) and np.count_nonzero(res.cost == 0.0) == 1
+    # the same costs from a process pool (picklable jobs, results in grid order)
+    small = {"alpha": [0.05, 0.06], "threshold": [0.065, 0.07, 0.075]}
+    with ProcessExecutor(2) as ex:
+        par = evaluate_grid(trials[:2], small, 2.0, 5.0, ex)
+    np.testing.assert_array_equal(par, evaluate_grid(trials[:2], small, 2.0, 5.0))
+
+
+def test_fit_rejects_unknown_parameters() -> None:
+    inp = _synthetic(0, 400)
+    trials = [FitTrial("x", inp, ThresholdConfig(), (5.0,))]
+    with pytest.raises(ValueError, match="no parameter 'gain'"):
+        fit_trials(trials, {"gain": [1.0]}, 2.0, 5.0)
