@@ -1,6 +1,6 @@
 # ocu-sim OCU server.
 #   docker build -t ocu-sim .
-#   docker run --rm -p 8000:8000 ocu-sim        # then open http://127.0.0.1:8000/
+#   docker run --rm -p 8000:8000 -p 8001-8008:8001-8008 ocu-sim   # then open http://127.0.0.1:8000/
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -21,10 +21,11 @@ COPY web ./web
 RUN pip install . && chown -R ocu:ocu /app
 
 USER ocu
-EXPOSE 8000
+# 8000: the OCU; 8001-8008: the robot-camera views (one viser server per watched session)
+EXPOSE 8000 8001-8008
 
 HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
     CMD ["python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/api/health', timeout=4).status == 200 else 1)"]
 
 # Inside the container the server must listen on all interfaces to be reachable via -p.
-CMD ["ocu-sim", "serve", "--host", "0.0.0.0", "--port", "8000"]
+CMD ["ocu-sim", "serve", "--host", "0.0.0.0", "--port", "8000", "--camera-port", "8001"]

@@ -1,7 +1,8 @@
 """The browser OCU in real headless Chromium (Playwright): map, teleop, goals, LOA, alerts,
 camera. Every check reads the server's truth (REST / the in-process session) or canvas pixels.
 
-Screenshots of the main states go to ``test-artifacts/`` (with OCU_UPDATE_SCREENSHOT=1 one is copied to docs/screenshot.png).
+Screenshots of the main states go to ``test-artifacts/`` (with OCU_UPDATE_SCREENSHOT=1 one is
+copied to docs/screenshot.png).
 """
 
 from __future__ import annotations

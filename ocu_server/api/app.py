@@ -34,7 +34,10 @@ def _install_camera(app: FastAPI, settings: ServerSettings) -> bool:
     except Exception as exc:  # an optional feature must never stop the server
         log.warning("robot camera view unavailable: %s", exc)
         return False
-    install_camera(app, enabled=settings.camera, host=settings.host)
+    from ocu_server.api.camera import CameraConfig
+
+    install_camera(app, enabled=settings.camera, host=settings.host,
+                   config=CameraConfig(first_port=settings.camera_port))
     return True
 
 

@@ -96,6 +96,9 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help="open the UI in a browser")
     parser.add_argument("--no-camera", dest="camera", action="store_false",
                         help="disable the robot-camera (viser) view")
+    parser.add_argument("--camera-port", type=int, default=0, metavar="PORT",
+                        help="first port of the robot-camera views (one per watched session; "
+                             "default: any free port). Publish these from a container.")
     parser.add_argument("--db", default=None,
                         help="experiment database (SQLite; default under the user data dir)")
     parser.add_argument("--token", dest="experimenter_token", default=None,
@@ -109,7 +112,7 @@ def serve_from_args(args: argparse.Namespace) -> int:
     run_server(host=args.host, port=args.port, arena=args.arena, mode=args.mode,
                switcher=args.switcher, open_browser=args.open_browser, seed=args.seed,
                sim_rate_hz=args.sim_rate_hz, web_dir=args.web_dir, log_level=args.log_level,
-               time_scale=args.time_scale, camera=args.camera,
+               time_scale=args.time_scale, camera=args.camera, camera_port=args.camera_port,
                **_experiment_args(args))
     return 0
 

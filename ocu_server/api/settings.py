@@ -55,6 +55,7 @@ class ServerSettings(BaseModel):
     web_dir: Path = Field(default_factory=default_web_dir)
     open_browser: bool = False
     camera: bool = True  # the robot-camera view (``api/camera.py``, needs the optional viser)
+    camera_port: int = Field(0, ge=0, le=65535)  # 0: any free port; else first of fixed ports
     log_level: str = "info"
     # Experiments (``api/experimenter.py``): the SQLite file (None: the user's data directory)
     # and the console's bearer token (None: ``$OCU_SIM_TOKEN``, else a random one at start-up).
