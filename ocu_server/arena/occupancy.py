@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ocu_server.grid import GridPlacement
+
 OCCUPIED = np.int8(100)
 FREE = np.int8(0)
 UNKNOWN = np.int8(-1)
@@ -22,7 +24,7 @@ IntArray = npt.NDArray[np.intp]
 
 
 @dataclass(eq=False)
-class OccupancyMap:
+class OccupancyMap(GridPlacement):
     """A 2D occupancy grid with its placement in the world frame (m)."""
 
     data: npt.NDArray[np.int8]
@@ -39,16 +41,6 @@ class OccupancyMap:
         self.data = np.ascontiguousarray(self.data, dtype=np.int8)
 
     # -- size ---------------------------------------------------------------------------
-    @property
-    def height(self) -> int:
-        """Number of rows (cells along y)."""
-        return int(self.data.shape[0])
-
-    @property
-    def width(self) -> int:
-        """Number of columns (cells along x)."""
-        return int(self.data.shape[1])
-
     @property
     def width_m(self) -> float:
         return self.width * self.resolution
@@ -76,23 +68,7 @@ class OccupancyMap:
     def unknown(self) -> npt.NDArray[np.bool_]:
         return np.asarray(self.data == UNKNOWN)
 
-    # -- coordinates --------------------------------------------------------------------
-    def world_to_cell(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[IntArray, IntArray]:
-        """Cell indices (ix, iy) containing world points (m); may be out of bounds."""
-        ix = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution)
-        iy = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution)
-        return ix.astype(np.intp), iy.astype(np.intp)
-
-    def cell_to_world(self, ix: npt.ArrayLike, iy: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """World coordinates (m) of cell centres."""
-        x = self.origin_x + (np.asarray(ix, dtype=np.float64) + 0.5) * self.resolution
-        y = self.origin_y + (np.asarray(iy, dtype=np.float64) + 0.5) * self.resolution
-        return x, y
-
-    def in_bounds(self, ix: npt.ArrayLike, iy: npt.ArrayLike) -> npt.NDArray[np.bool_]:
-        ixa, iya = np.asarray(ix), np.asarray(iy)
-        return (ixa >= 0) & (ixa < self.width) & (iya >= 0) & (iya < self.height)
-
+    # -- coordinates (world_to_cell, cell_to_world, in_bounds: GridPlacement) -----------
     def value_at(self, x: float, y: float) -> int:
         """Cell value at a world point; out of the grid counts as unknown (-1)."""
         ix, iy = self.world_to_cell(x, y)

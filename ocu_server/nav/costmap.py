@@ -18,6 +18,7 @@ from scipy import ndimage
 
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D
+from ocu_server.grid import GridPlacement
 
 FREE_SPACE = 0
 MAX_NON_OBSTACLE = 252
@@ -140,7 +141,7 @@ class CostmapConfig(BaseModel):
 
 
 @dataclass(eq=False)
-class Costmap:
+class Costmap(GridPlacement):
     """A uint8 cost grid placed in the world frame, with distances (m) to the obstacles."""
 
     data: U8Array
@@ -149,27 +150,6 @@ class Costmap:
     origin_y: float
     distance: F32Array | None = None
     """Distance (m) from each cell centre to the nearest lethal or unknown cell (inf if none)."""
-
-    @property
-    def height(self) -> int:
-        return int(self.data.shape[0])
-
-    @property
-    def width(self) -> int:
-        return int(self.data.shape[1])
-
-    def world_to_cell(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[npt.NDArray[np.intp],
-                                                                         npt.NDArray[np.intp]]:
-        """Cell indices (ix, iy) of world points (m); may be out of bounds."""
-        ix = np.floor((np.asarray(x, dtype=np.float64) - self.origin_x) / self.resolution)
-        iy = np.floor((np.asarray(y, dtype=np.float64) - self.origin_y) / self.resolution)
-        return ix.astype(np.intp), iy.astype(np.intp)
-
-    def cell_to_world(self, ix: npt.ArrayLike, iy: npt.ArrayLike) -> tuple[F64Array, F64Array]:
-        """World coordinates (m) of cell centres."""
-        x = self.origin_x + (np.asarray(ix, dtype=np.float64) + 0.5) * self.resolution
-        y = self.origin_y + (np.asarray(iy, dtype=np.float64) + 0.5) * self.resolution
-        return x, y
 
     def cost_at(self, x: npt.ArrayLike, y: npt.ArrayLike) -> U8Array:
         """Costs at world points (m); outside the grid = 255 (no information)."""
