@@ -180,6 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     from ocu_server.experiment.cli import add_study_commands
 
     add_study_commands(sub)
+    from ocu_server.experiment.analysis_cli import add_analysis_commands
+
+    add_analysis_commands(sub)
     return parser
 
 
