@@ -16,18 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from browser_fixture import (
-    ARTIFACTS,
-    OcuPage,
-    browser,
-    ocu_factory,
-    ocu_server,
-    require_module,
-)
+from browser_fixture import ARTIFACTS, OcuPage, require_module
 
 from ocu_server.tasks.prompts import attach_task_content
-
-__all__ = ["browser", "ocu_factory", "ocu_server"]  # the fixtures, re-exported for pytest
 
 Factory = Callable[..., OcuPage]
 DOCS_SCREENSHOT = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"

@@ -10,12 +10,10 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_fixture import ARTIFACTS, INIT_SCRIPT, VIEWPORT, browser, camera_off_route
+from browser_fixture import ARTIFACTS, INIT_SCRIPT, VIEWPORT, camera_off_route
 from server_fixture import LiveServer, test_settings
 
 from ocu_server.experiment.store import Store
-
-__all__ = ["browser"]  # the fixture, re-exported for pytest
 
 TOKEN = "console-token-0123456789"
 STUDY: dict[str, Any] = {

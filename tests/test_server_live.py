@@ -15,7 +15,7 @@ from collections.abc import Callable
 import httpx
 import pytest
 from PIL import Image
-from server_fixture import LiveServer, live_server, run  # tests/ is on sys.path (no __init__)
+from server_fixture import LiveServer, run  # tests/ is on sys.path (no __init__)
 from websockets.asyncio.client import connect as ws_connect
 from websockets.exceptions import ConnectionClosed
 
@@ -29,8 +29,6 @@ from ocu_server.api.protocol import (
     StateMessage,
 )
 from ocu_server.client import OcuClient, OcuClientError
-
-__all__ = ["live_server"]  # the fixture, re-exported for pytest
 
 
 def _is_error(code: str) -> Callable[[ServerMessage], bool]:

@@ -297,7 +297,7 @@ def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
              events: list[Event]) -> None:
     """Record one tick; complete the trial in the store when the Trial ends."""
     if lt.finished:
-        if lt.tlx is not None and len(lt.tlx_sent_to) != len(lt.session.clients):
+        if lt.tlx is not None and not set(lt.session.clients) <= lt.tlx_sent_to:
             _send_tlx(lt)  # a client that (re)joined after the end gets the TLX too
         return
     if lt.initial_prompts and not lt.prompts_sent and lt.session.driver is not None:
@@ -322,7 +322,7 @@ def _send_tlx(lt: LiveTrial) -> None:
     for cid, c in list(lt.session.clients.items()):
         if cid not in lt.tlx_sent_to:
             c.send(text)
-    lt.tlx_sent_to = set(lt.session.clients)
+    lt.tlx_sent_to |= set(lt.session.clients)
 
 
 def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
