@@ -55,8 +55,24 @@ def components() -> None:
         flip[0] ^= 1
         localiser.update(odoms[flip[0]], scan.ranges)
 
+    nav = trial.autonomy
+    local, path = nav.local, nav.path
+    assert local is not None and path is not None
+    offset = Pose2D(*mount)
+    # Alternate between two poses 0.05 m apart so that the window rolls on every call (a
+    # repeated identical update would be the "nothing changed" shortcut).
+    poses = [st.pose, st.pose.compose(0.05, 0.0, 0.0)]
+    flip_cm = [0]
+
+    def costmap_update() -> None:
+        flip_cm[0] ^= 1
+        local.update(poses[flip_cm[0]], scan.ranges, angles, offset)
+
     rows = {
         "laser scan (1081 beams)": _median_ms(lambda: trial.laser.scan(st.pose)),
+        "local costmap update (scan)": _median_ms(costmap_update),
+        "DWA local planner compute": _median_ms(
+            lambda: nav.dwa.compute(st.pose, st.v, st.w, path, local.costmap)),
         "particle filter update (full)": _median_ms(pf_update, n=50),
         "expert navigator tick": _median_ms(
             lambda: trial.expert.update(trial.t, st.pose, st.v, st.w, None)),

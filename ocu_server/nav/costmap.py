@@ -8,6 +8,7 @@ position of the lower-left corner of cell (0, 0) is ``(origin_x, origin_y)`` (m)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -82,20 +83,62 @@ def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
     local planner's footprint must keep clear of.
     """
     if obstacles.any():
-        dist = ndimage.distance_transform_edt(~obstacles).astype(np.float32) \
-            * np.float32(resolution)
+        sq = _squared_cell_distance(obstacles)
+        # float32 sqrt of an exact integer is the correctly rounded float64 one, rounded
+        dist = np.sqrt(sq.astype(np.float32)) * np.float32(resolution)
+        # Cost by table look-up on the integer squared cell distance (the same float32
+        # distances go through the formula, so the costs are identical, without the exp).
+        lut = _cost_table(resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
+        np.minimum(sq, lut.size - 1, out=sq)
+        cost = lut.take(sq)
     else:
         dist = np.full(obstacles.shape, np.inf, dtype=np.float32)
-    cost = cost_of_distance(dist, inscribed_radius, inflation_radius, cost_scaling_factor)
+        cost = cost_of_distance(dist, inscribed_radius, inflation_radius, cost_scaling_factor)
     if unknown is not None and unknown.any():
         cost[unknown & (cost < INSCRIBED)] = NO_INFORMATION
         if _exposed(unknown, obstacles):
-            dist = ndimage.distance_transform_edt(~(obstacles | unknown)).astype(np.float32) \
-                * np.float32(resolution)
+            sq = _squared_cell_distance(obstacles | unknown)
+            dist = np.sqrt(sq.astype(np.float32)) * np.float32(resolution)
         else:  # unknown only behind obstacles: nothing free is nearer to it than to them
-            dist = dist.copy()
-            dist[unknown] = 0.0
+            dist[unknown] = 0.0  # ``dist`` is a fresh array
     return cost, dist
+
+
+def _squared_cell_distance(obstacles: BoolArray) -> npt.NDArray[np.int32]:
+    """Squared Euclidean distance (cells^2) from each cell to the nearest ``obstacles`` cell
+    (at least one must exist), from scipy's feature transform: the same values as
+    ``distance_transform_edt`` squared, in integers and without its float64 passes."""
+    ft: npt.NDArray[np.int32] = ndimage.distance_transform_edt(
+        ~obstacles, return_distances=False, return_indices=True)
+    rows, cols = _cell_indices(obstacles.shape)
+    dy: npt.NDArray[np.int32] = ft[0] - rows
+    dx = ft[1] - cols
+    dy *= dy
+    dx *= dx
+    dy += dx
+    return dy
+
+
+@functools.lru_cache(maxsize=8)
+def _cell_indices(shape: tuple[int, ...]) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]:
+    """Row and column index grids (int32, read-only) of a 2-D ``shape``."""
+    rows, cols = np.indices(shape, dtype=np.int32)
+    rows.setflags(write=False)
+    cols.setflags(write=False)
+    return rows, cols
+
+
+@functools.lru_cache(maxsize=16)
+def _cost_table(resolution: float, inscribed_radius: float, inflation_radius: float,
+                cost_scaling_factor: float) -> U8Array:
+    """Cost (uint8) of each squared distance in cells, 0 .. L - 1; the last entry (and every
+    larger squared distance) lies beyond the inflation radius, so its cost is 0."""
+    n = math.ceil(inflation_radius / resolution) + 2
+    sq = np.arange(n * n + 1, dtype=np.float64)
+    d = np.sqrt(sq).astype(np.float32) * np.float32(resolution)
+    table = cost_of_distance(d, inscribed_radius, inflation_radius, cost_scaling_factor)
+    table.setflags(write=False)
+    return table
 
 
 def _exposed(unknown: BoolArray, obstacles: BoolArray) -> bool:
@@ -276,6 +319,8 @@ class LocalCostmap:
         self._ix0: int | None = None
         self._iy0: int | None = None
         self._costmap: Costmap | None = None
+        self._built_key: tuple[int, int] | None = None
+        self._built_obstacles: BoolArray = self._obstacles.copy()
         # World-aligned grid, aligned with the static costmap's cells when there is one.
         self._gx = static_map.origin_x if static_map is not None else 0.0
         self._gy = static_map.origin_y if static_map is not None else 0.0
@@ -398,6 +443,14 @@ class LocalCostmap:
         res = cfg.resolution
         if self._ix0 is None or self._iy0 is None:
             return self.costmap
+        # Same window position and obstacle layer as the last rebuild: the result would be
+        # identical (the static layer does not change), so keep it.
+        key = (self._ix0, self._iy0)
+        if self._costmap is not None and self._built_key == key \
+                and np.array_equal(self._built_obstacles, self._obstacles):
+            return self._costmap
+        self._built_key = key
+        self._built_obstacles = self._obstacles.copy()
         lethal = self._obstacles.copy()
         unknown: BoolArray | None = None
         if cfg.use_static_layer and self.static is not None:

@@ -60,6 +60,7 @@ from ocu_server.nav.costmap import circumscribed_radius as _circ
 from ocu_server.nav.costmap import inscribed_radius as _ins
 
 F64Array = npt.NDArray[np.float64]
+F32Array = npt.NDArray[np.float32]
 IntArray = npt.NDArray[np.intp]
 
 COLLISION = -1.0
@@ -271,7 +272,8 @@ class DwaPlanner:
         band = ~hit & (dist < self.r_circ + half_diag)
         if cm.distance is not None and band.any():
             bx, by = xs[band], ys[band]
-            bc, bs = cos_th[band], sin_th[band]
+            bc = cos_th[band].astype(np.float32)
+            bs = sin_th[band].astype(np.float32)
             dmin = self._outline_min(cm.distance, cm, bx, by, bc, bs, self._coarse
                                      ).astype(np.float64)
             occ_b = np.maximum(occ[band], cost_of_distance(
@@ -313,19 +315,23 @@ class DwaPlanner:
                          cfg.sim_time)
 
     @staticmethod
-    def _outline_flat(cm: Costmap, x: F64Array, y: F64Array, cs: F64Array, sn: F64Array,
+    def _outline_flat(cm: Costmap, x: F64Array, y: F64Array, cs: F32Array, sn: F32Array,
                       outline: F64Array) -> tuple[IntArray, npt.NDArray[np.bool_] | None]:
         """Flat cell indices (poses, points) of the outline of poses (x, y, heading cos/sin)
         and the in-grid mask (None if all are inside; outside points index cell 0)."""
         # In cell units: (x - origin) / res per pose, the outline / res per point.
+        # float32 (deliberately): window cell coordinates are < 1000, so the rounding error is
+        # ~1e-4 cell, and the (poses x points) products run at twice the float64 speed.
         inv = 1.0 / cm.resolution
-        gx = ((x - cm.origin_x) * inv)[:, None]
-        gy = ((y - cm.origin_y) * inv)[:, None]
+        f32 = np.float32
+        gx = ((x - cm.origin_x) * inv).astype(f32)[:, None]
+        gy = ((y - cm.origin_y) * inv).astype(f32)[:, None]
         cs, sn = cs[:, None], sn[:, None]
-        ox, oy = outline[None, :, 0] * inv, outline[None, :, 1] * inv
-        jx = np.floor(gx + (cs * ox - sn * oy)).astype(np.intp)
-        jy = np.floor(gy + (sn * ox + cs * oy)).astype(np.intp)
-        flat = jy * cm.width + jx
+        ox = (outline[None, :, 0] * inv).astype(f32)
+        oy = (outline[None, :, 1] * inv).astype(f32)
+        jx = np.floor(gx + (cs * ox - sn * oy)).astype(np.int32)
+        jy = np.floor(gy + (sn * ox + cs * oy)).astype(np.int32)
+        flat = (jy * np.int32(cm.width) + jx).astype(np.intp)
         # Every outline point is within the outline's radius of its pose: skip the per-point
         # bounds test when all poses are that far inside the grid.
         r = float(np.max(np.abs(outline))) * math.sqrt(2.0) * inv + 1e-6  # >= the radius
@@ -339,7 +345,7 @@ class DwaPlanner:
         return flat, ok
 
     def _outline_min(self, field: npt.NDArray[np.float32], cm: Costmap, x: F64Array,
-                     y: F64Array, cs: F64Array, sn: F64Array, outline: F64Array
+                     y: F64Array, cs: F32Array, sn: F32Array, outline: F64Array
                      ) -> npt.NDArray[np.float32]:
         """Smallest ``field`` value under the outline points of each pose (0 off the grid)."""
         flat, ok = self._outline_flat(cm, x, y, cs, sn, outline)
@@ -349,8 +355,8 @@ class DwaPlanner:
         out: npt.NDArray[np.float32] = vals.min(axis=1)
         return out
 
-    def _outline_cells(self, cm: Costmap, x: F64Array, y: F64Array, cs: F64Array,
-                       sn: F64Array, outline: F64Array) -> npt.NDArray[np.uint8]:
+    def _outline_cells(self, cm: Costmap, x: F64Array, y: F64Array, cs: F32Array,
+                       sn: F32Array, outline: F64Array) -> npt.NDArray[np.uint8]:
         """Costs (poses, points) under the outline (255 off the grid)."""
         flat, ok = self._outline_flat(cm, x, y, cs, sn, outline)
         vals: npt.NDArray[np.uint8] = cm.data.ravel().take(flat)

@@ -281,8 +281,13 @@ class GlobalPlanner:
         iy = np.floor((y - self.origin_y) / self.resolution).astype(np.intp)
         h, w = self.grid.shape
         ok = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-        out = np.full(ix.shape, float(NO_INFORMATION))
-        out[ok] = self.grid[iy[ok], ix[ok]]
+        flat = iy * w + ix
+        inside = bool(ok.all())
+        if not inside:
+            flat[~ok] = 0
+        out: F64Array = self.grid.ravel().take(flat).astype(np.float64)
+        if not inside:
+            out[~ok] = float(NO_INFORMATION)
         return out
 
     def _shortcut_anchors(self, pts: F64Array) -> IntArray:
