@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Callable
 from pathlib import Path
 
-from ocu_server.experiment.cli import StudyCliError
-from ocu_server.experiment.errors import StudyError
+from ocu_server.experiment.cli import StudyCliError, handle_user_errors
 
 __all__ = ["add_analysis_commands"]
 
@@ -29,15 +27,6 @@ def _db_path(args: argparse.Namespace) -> Path:
     return Path(args.db).expanduser() if args.db else default_db_path()
 
 
-def _wrap(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
-    def run(args: argparse.Namespace) -> int:
-        try:
-            return fn(args)
-        except StudyError as exc:
-            raise StudyCliError(exc.message) from exc
-        except ValueError as exc:
-            raise StudyCliError(" ".join(str(exc).split())) from exc
-    return run
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
@@ -137,7 +126,7 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     b.add_argument("--prefix", default="SIM", help="participant code prefix")
     b.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     _db_arg(b)
-    b.set_defaults(func=_wrap(_cmd_batch))
+    b.set_defaults(func=handle_user_errors(_cmd_batch))
     a = sub.add_parser("analyze", help="statistics, tables, plots and an HTML report")
     a.add_argument("study")
     a.add_argument("--metrics", nargs="+", default=None, metavar="METRIC",
@@ -145,7 +134,7 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     a.add_argument("--out", default=None, metavar="DIR", help="default: analysis_<STUDY>")
     a.add_argument("--no-baseline", action="store_true", help="leave out baseline trials")
     _db_arg(a)
-    a.set_defaults(func=_wrap(_cmd_analyze))
+    a.set_defaults(func=handle_user_errors(_cmd_analyze))
     f = sub.add_parser("fit", help="fit switcher parameters to the operators' HI switches")
     f.add_argument("study")
     f.add_argument("--grid", required=True,
@@ -159,4 +148,4 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     f.add_argument("--out", default=None, metavar="FILE.png", help="default: fit_<STUDY>.png")
     f.add_argument("--json", action="store_true")
     _db_arg(f)
-    f.set_defaults(func=_wrap(_cmd_fit))
+    f.set_defaults(func=handle_user_errors(_cmd_fit))

@@ -47,12 +47,16 @@ def _store(args: argparse.Namespace) -> Iterator[Any]:
         store.close()
 
 
-def _wrap(fn: Callable[[argparse.Namespace], int]) -> Callable[[argparse.Namespace], int]:
+def handle_user_errors(fn: Callable[[argparse.Namespace], int]
+                       ) -> Callable[[argparse.Namespace], int]:
+    """User errors (StudyError, invalid values) become one-line StudyCliError messages."""
     def run(args: argparse.Namespace) -> int:
         try:
             return fn(args)
         except StudyError as exc:
             raise StudyCliError(exc.message) from exc
+        except ValueError as exc:
+            raise StudyCliError(" ".join(str(exc).split())) from exc
     return run
 
 
@@ -174,30 +178,30 @@ def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     c = ss.add_parser("create", help="create a study from a YAML definition")
     c.add_argument("file", metavar="FILE.yaml")
     _db_arg(c)
-    c.set_defaults(func=_wrap(_cmd_create))
+    c.set_defaults(func=handle_user_errors(_cmd_create))
     r = ss.add_parser("register", help="register a participant (pseudonymous code)")
     r.add_argument("study")
     r.add_argument("code", help="pseudonymous code [A-Za-z0-9_-]{1,32}, never a name")
     _db_arg(r)
-    r.set_defaults(func=_wrap(_cmd_register))
+    r.set_defaults(func=handle_user_errors(_cmd_register))
     st = ss.add_parser("status", help="list studies, or one study's participants and trials")
     st.add_argument("study", nargs="?", default=None)
     _db_arg(st)
-    st.set_defaults(func=_wrap(_cmd_status))
+    st.set_defaults(func=handle_user_errors(_cmd_status))
     rn = ss.add_parser("run", help="run a study headless with simulated participants")
     rn.add_argument("study")
     rn.add_argument("--participants", type=int, default=1)
     rn.add_argument("--prefix", default="SIM")
     rn.add_argument("--operator", default="delegating")
     _db_arg(rn)
-    rn.set_defaults(func=_wrap(_cmd_run))
+    rn.set_defaults(func=handle_user_errors(_cmd_run))
     m = sub.add_parser("metrics", help="per-trial metrics of a study as a table")
     m.add_argument("study")
     m.add_argument("--json", action="store_true", help="one JSON list instead of a table")
     m.add_argument("--conflict-window", dest="window", type=float, default=5.0, metavar="S",
                    help="revert window of a conflict for control (s, default 5)")
     _db_arg(m)
-    m.set_defaults(func=_wrap(_cmd_metrics))
+    m.set_defaults(func=handle_user_errors(_cmd_metrics))
     e = sub.add_parser("export", help="export a study (one file per table)")
     e.add_argument("study")
     e.add_argument("--format", choices=["csv", "parquet"], default="csv")
@@ -205,4 +209,4 @@ def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     e.add_argument("--mcap", action="store_true",
                    help="also one MCAP file per trial (Foxglove; needs the mcap package)")
     _db_arg(e)
-    e.set_defaults(func=_wrap(_cmd_export))
+    e.set_defaults(func=handle_user_errors(_cmd_export))
