@@ -6,23 +6,13 @@ Run from the repository root: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_a
 
 from __future__ import annotations
 
-import statistics
-import time
-from collections.abc import Callable
 from pathlib import Path
+
+from timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from ocu_server.arena import check_arena, load_arena, load_map_yaml
 
 REAL_MAP = Path("/work/shared/reference_maps/uob_cs_2017/map.yaml")
-
-
-def median_ms(fn: Callable[[], object], repeat: int = 7) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * statistics.median(times)
 
 
 def main() -> None:

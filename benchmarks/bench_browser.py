@@ -7,11 +7,11 @@ Run from the repository root: ``PYTHONPATH=. .venv/bin/python benchmarks/bench_b
 
 from __future__ import annotations
 
-import statistics
 import time
-from collections.abc import Callable
 from functools import partial
 from typing import Any
+
+from timing import median_ms  # benchmarks/ is on sys.path when run as a script
 
 from ocu_server.api.camera import (
     CameraConfig,
@@ -24,15 +24,6 @@ from ocu_server.api.camera import (
 )
 from ocu_server.arena import load_arena
 from ocu_server.geometry import Pose2D
-
-
-def median_ms(fn: Callable[[], object], repeat: int = 7) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1000.0 * statistics.median(times)
 
 
 class _Null:

@@ -39,11 +39,7 @@ class SessionManager:
         from ocu_server.trial import TrialConfig
 
         async with self._lock:
-            if len(self.sessions) >= self.settings.max_sessions:
-                raise SessionLimitError(f"at most {self.settings.max_sessions} sessions")
-            sid = session_id or uuid.uuid4().hex[:12]
-            if sid in self.sessions:
-                raise ValueError(f"session {sid!r} exists")
+            sid = self._new_id(session_id)
             config = TrialConfig(mode=mode, switcher=switcher,
                                  sim_rate_hz=self.settings.sim_rate_hz)
 
@@ -58,12 +54,17 @@ class SessionManager:
                     switcher: str, seed: int, session_id: str | None = None) -> Session:
         """Run an already built Trial (e.g. a study's planned trial) as a new session."""
         async with self._lock:
-            if len(self.sessions) >= self.settings.max_sessions:
-                raise SessionLimitError(f"at most {self.settings.max_sessions} sessions")
-            sid = session_id or uuid.uuid4().hex[:12]
-            if sid in self.sessions:
-                raise ValueError(f"session {sid!r} exists")
+            sid = self._new_id(session_id)
             return self._add(sid, arena, trial, arena_name, mode, switcher, seed)
+
+    def _new_id(self, session_id: str | None) -> str:
+        """A free session id (the given one or a random one); call with the lock held."""
+        if len(self.sessions) >= self.settings.max_sessions:
+            raise SessionLimitError(f"at most {self.settings.max_sessions} sessions")
+        sid = session_id or uuid.uuid4().hex[:12]
+        if sid in self.sessions:
+            raise ValueError(f"session {sid!r} exists")
+        return sid
 
     def _add(self, sid: str, arena: Any, trial: Trial, arena_name: str, mode: str,
              switcher: str, seed: int) -> Session:

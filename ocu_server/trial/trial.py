@@ -145,6 +145,8 @@ class Trial:
         self._active_regions: tuple[str, ...] = ()
         self._comms_params: dict[str, float] | None = None
         self._noise_active = False
+        self._fresh_scan = False  # a scan arrived that the localiser has not used yet
+        self._ended = False       # the time limit was reached
 
         # Ticks per sub-rate (validated to be whole by TrialConfig).
         self._nav_every = round(cfg.sim_rate_hz / cfg.nav_rate_hz)
@@ -233,8 +235,6 @@ class Trial:
             self._ended = True
             self._emit(t_new, "trial_end", completed=False, reason="time limit")
         return self.flush_events()
-
-    _ended = False
 
     def flush_events(self) -> list[Event]:
         """Take the events emitted since the last step (at construction, by experimenter
@@ -389,8 +389,6 @@ class Trial:
         self._scan = ScanSnapshot(t=t, angle_min=cfg.angle_min, angle_increment=cfg.angle_increment,
                                   range_max=cfg.range_max, ranges=ranges, laser_pose=laser_pose)
         self._fresh_scan = True
-
-    _fresh_scan = False
 
     def _localise(self, true_pose: Pose2D) -> None:
         odom = self._odometry.update(true_pose)
