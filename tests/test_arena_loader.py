@@ -233,3 +233,27 @@ def test_scenario_on_real_ros_map(tmp_path: Path) -> None:
     r = check_arena(tmp_path)
     assert r.ok and r.summary["map_cells"] == (2208, 1632)
     assert 50 < r.summary["free_area_m2"] < 2208 * 1632 * 0.025**2
+
+
+def test_rotated_map_origin_loads_and_checks(tmp_path: Path) -> None:
+    """A Nav2 map with origin yaw != 0 is resampled on load; ``arena check`` says so."""
+    d = make_arena(tmp_path / "rot", textwrap.dedent("""\
+        name: rot
+        map: map.yaml
+        start: {x: 0.5, y: 0.5, theta: 0.0}
+        waypoints:
+          A: {x: 2.5, y: 3.5}
+        route: [A]
+        """))
+    yml = d / "map.yaml"
+    # the 4 x 3 m room turned a quarter: its x axis along world +y, so it spans x 0..3, y 0..4
+    yml.write_text(yml.read_text().replace("origin: [0.000000, 0.000000, 0.000000]",
+                                           "origin: [3.0, 0.0, 1.5707963267948966]"))
+    report = check_arena(d)
+    assert report.ok
+    occ = report.arena.static_map
+    assert (occ.width, occ.height) == (60, 80)
+    assert occ.origin_x == pytest.approx(0.0) and occ.origin_y == pytest.approx(0.0)
+    assert any("resampled" in w and "map.yaml" in w for w in report.warnings)
+    assert "resampled" in report.format()
+    assert report.summary["legs"][0]["length_m"] is not None

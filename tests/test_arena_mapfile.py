@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from ocu_server.arena.errors import ArenaError
-from ocu_server.arena.mapfile import load_map_yaml, save_map_yaml
+from ocu_server.arena.mapfile import MapFileWarning, load_map_yaml, rotate_grid, save_map_yaml
 from ocu_server.arena.occupancy import OccupancyMap
 
 REAL_MAP = Path("/work/shared/reference_maps/uob_cs_2017/map.yaml")
@@ -106,9 +106,8 @@ def test_scale_mode(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("extra", "origin", "field"), [
-    ("mode: raw\n", "[0, 0, 0]", "mode"),
     ("mode: fancy\n", "[0, 0, 0]", "mode"),
-    ("", "[0, 0, 0.5]", "origin[2]"),
+    ("mode: scale\nscale_rounding: ros2\n", "[0, 0, 0]", "scale_rounding"),
     ("", "[0, 0]", "origin"),
 ])
 def test_rejected_options(tmp_path: Path, extra: str, origin: str, field: str) -> None:
@@ -178,3 +177,104 @@ def test_real_ros_map() -> None:
     assert 0.01 < free < 0.3        # a building floor inside lots of unknown space
     assert 0.001 < occ < free       # thin walls
     assert unk > 0.5
+
+
+# -- Nav2 compatibility: raw mode, Nav2 scale rounding, rotated origins ----------------------
+def test_raw_mode_like_nav2(tmp_path: Path) -> None:
+    # Nav2: the rounded grey value is the cell when it is 0..100, else unknown.
+    row = load_row(tmp_path, [0, 1, 50, 100, 101, 205, 255], extra="mode: raw\n")
+    assert row.tolist() == [0, 1, 50, 100, -1, -1, -1]
+
+
+def test_raw_mode_rgb_mean_and_negate_ignored(tmp_path: Path) -> None:
+    img = np.array([[[30, 60, 90], [99, 100, 102], [200, 0, 0]]], dtype=np.uint8)
+    Image.fromarray(img, "RGB").save(tmp_path / "map.png")
+    seen: list[str] = []
+    m = load_map_yaml(write_yaml(tmp_path, "map.png", negate=1, extra="mode: raw\n"),
+                      warn=seen.append)
+    assert m.data[0].tolist() == [60, 100, 67]  # round(mean of R, G, B); negate not applied
+    assert len(seen) == 1 and "negate is ignored" in seen[0]
+
+
+def test_scale_rounding_nav2(tmp_path: Path) -> None:
+    # grey + alpha PNG: opaque pixels graded with rint(100 * ratio); any transparency = unknown
+    grey = np.array([[0, 128, 150, 255, 128, 10]], dtype=np.uint8)
+    alpha = np.array([[255, 255, 255, 255, 254, 0]], dtype=np.uint8)
+    Image.fromarray(np.dstack([grey, alpha]), "LA").save(tmp_path / "map.png")
+    m = load_map_yaml(write_yaml(tmp_path, "map.png",
+                                 extra="mode: scale\nscale_rounding: nav2\n"))
+
+    def grade(v: int) -> int:
+        p = 1.0 - v / 255.0
+        return int(np.rint((p - 0.196) / (0.65 - 0.196) * 100.0))
+
+    assert m.data[0].tolist() == [100, grade(128), grade(150), 0, -1, -1]
+    # the ROS 1 rule on the same opaque pixels differs (1 + 98 ratio, truncated)
+    ros1 = load_map_yaml(write_yaml(tmp_path, "map.png", extra="mode: scale\n"))
+    p128 = 1.0 - 128 / 255.0
+    assert ros1.data[0, 1] == int(1 + 98 * (p128 - 0.196) / (0.65 - 0.196)) != m.data[0, 1]
+
+
+def test_rgb_scale_nav2_is_opaque(tmp_path: Path) -> None:
+    # ROS 1 reads an RGB image's blue as alpha; Nav2 treats an image without alpha as opaque.
+    img = np.array([[[128, 128, 0]]], dtype=np.uint8)
+    Image.fromarray(img, "RGB").save(tmp_path / "map.png")
+    nav2 = load_map_yaml(write_yaml(tmp_path, "map.png",
+                                    extra="mode: scale\nscale_rounding: nav2\n"))
+    assert nav2.data[0, 0] == 100  # mean 85.3 -> p 0.665 > 0.65
+    ros1 = load_map_yaml(write_yaml(tmp_path, "map.png", extra="mode: scale\n"))
+    assert ros1.data[0, 0] == 100  # occupied by threshold in both
+
+
+def _write_grid(tmp_path: Path, grid: np.ndarray, origin: str, res: float = 0.5) -> Path:
+    """A map file whose cells are ``grid`` (OccupancyGrid order, values 0/100/-1)."""
+    img = np.where(grid == 100, 0, np.where(grid == 0, 254, 205)).astype(np.uint8)[::-1]
+    write_pgm(tmp_path / "map.pgm", img)
+    return write_yaml(tmp_path, origin=origin, res=res)
+
+
+def test_rotated_origin_quarter_turn_is_exact(tmp_path: Path) -> None:
+    grid = np.array([[100, 0, -1], [0, 0, 100]], dtype=np.int8)  # 3 wide, 2 high
+    seen: list[str] = []
+    m = load_map_yaml(_write_grid(tmp_path, grid, f"[1.0, 2.0, {np.pi / 2!r}]"),
+                      warn=seen.append)
+    # the grid's x axis points along world +y: a quarter turn counter-clockwise in the world,
+    # which is clockwise in array index order (row 0 = lowest y)
+    assert m.data.tolist() == np.rot90(grid, -1).tolist()
+    assert (m.width, m.height) == (2, 3)
+    assert m.origin_x == pytest.approx(0.0) and m.origin_y == pytest.approx(2.0)
+    assert len(seen) == 1 and "lossless" in seen[0] and "resampled" in seen[0]
+    # the source cell (col 2, row 1) = 100 has its centre at origin + R(90) (2.5, 1.5) * 0.5
+    assert m.value_at(1.0 - 0.75, 2.0 + 1.25) == 100
+
+
+def test_rotated_origin_yaw_one_nearest_neighbour(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    grid = rng.choice(np.array([0, 100, -1], dtype=np.int8), size=(7, 11))
+    yaw, ox, oy, res = 1.0, -2.0, 0.5, 0.5  # Nav2's test maps use yaw 1.0
+    with pytest.warns(MapFileWarning, match="nearest neighbour"):
+        m = load_map_yaml(_write_grid(tmp_path, grid, f"[{ox}, {oy}, {yaw}]", res))
+    c, s = np.cos(yaw), np.sin(yaw)
+    n_inside = 0
+    for iy in range(m.height):
+        for ix in range(m.width):
+            x = m.origin_x + (ix + 0.5) * res - ox
+            y = m.origin_y + (iy + 0.5) * res - oy
+            u, v = (c * x + s * y) / res, (-s * x + c * y) / res  # source cell coordinates
+            i, j = int(np.floor(u)), int(np.floor(v))
+            want = grid[j, i] if 0 <= i < 11 and 0 <= j < 7 else -1
+            n_inside += 0 <= i < 11 and 0 <= j < 7
+            assert m.data[iy, ix] == want
+    assert n_inside > 0.9 * grid.size  # same resolution: about one new cell per source cell
+    # the rotated grid's corners are all inside the new axis-aligned bounds
+    xmin, ymin, xmax, ymax = m.bounds
+    for lx, ly in [(0, 0), (11, 0), (0, 7), (11, 7)]:
+        wx, wy = ox + res * (c * lx - s * ly), oy + res * (s * lx + c * ly)
+        assert xmin - 1e-9 <= wx <= xmax + 1e-9 and ymin - 1e-9 <= wy <= ymax + 1e-9
+
+
+def test_rotate_grid_full_turn_is_identity() -> None:
+    grid = np.arange(12, dtype=np.int8).reshape(3, 4)
+    m = rotate_grid(grid, 0.1, 1.0, -1.0, 2 * np.pi)
+    assert m.data.tolist() == grid.tolist()
+    assert m.origin_x == pytest.approx(1.0) and m.origin_y == pytest.approx(-1.0)

@@ -9,6 +9,7 @@ Every failure is an :class:`ArenaError` (``"<file>: <field>: <reason>"``).
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 import os
 from collections.abc import Sequence
@@ -69,6 +70,8 @@ class Arena:
     static_map: OccupancyMap
     world: OccupancyMap
     map_path: Path | None = None
+    map_warnings: list[str] = field(default_factory=list)
+    """What the map loader changed (e.g. a rotated origin resampled); ``arena check`` shows it."""
 
     @property
     def start(self) -> Pose2D:
@@ -397,9 +400,13 @@ def _load_unchecked(name_or_path: str | Path) -> Arena:
         map_path = scenario_path.parent / map_path
     if not map_path.is_file():
         raise ArenaError(scenario_path, "map", f"map file not found: {map_path}")
-    static = load_map_yaml(map_path)
+    map_warnings: list[str] = []
+    static = load_map_yaml(map_path, warn=map_warnings.append)
+    for w in map_warnings:
+        logging.getLogger(__name__).warning("%s: %s", map_path, w)
     world = build_world(static, scn)
-    return Arena(scn.name, scenario_path.parent, scenario_path, scn, static, world, map_path)
+    return Arena(scn.name, scenario_path.parent, scenario_path, scn, static, world, map_path,
+                 [f"map {map_path.name}: {w}" for w in map_warnings])
 
 
 def load_arena(name_or_path: str | Path, *, robot_radius: float = ROBOT_RADIUS_M) -> Arena:
@@ -486,6 +493,7 @@ def check_arena(name_or_path: str | Path, *, robot_radius: float = ROBOT_RADIUS_
         "hazards": len(scn.hazards),
     }
     warn = report.warnings
+    warn.extend(arena.map_warnings)
     for i, r in enumerate(scn.regions):
         bx0, by0, bx1, by1 = r.bbox
         if bx1 < xmin or bx0 > xmax or by1 < ymin or by0 > ymax:

@@ -11,7 +11,18 @@ Reading follows ROS 1 ``map_server`` (``image_loader.cpp``) exactly:
   ``p = (255 - avg) / 255``; ``p > occupied_thresh`` -> 100, ``p < free_thresh`` -> 0, otherwise
   -1 (trinary) or ``1 + 98 (p - free) / (occ - free)`` truncated (scale; -1 when alpha is 0).
 * image row 0 is the top of the map; grid row 0 is the bottom (the image is flipped).
-* ``mode: raw`` and a non-zero origin yaw are rejected with an :class:`ArenaError`.
+* ``mode: raw`` follows Nav2 (``map_io.cpp``): the cell is the rounded mean of the colour
+  channels (alpha and ``negate`` ignored) when it is 0..100, else unknown (-1). (ROS 1 stores any
+  byte and so produces values outside -1..100 that no planner reads; we do not.)
+* ``scale_rounding: ros1 | nav2`` (an ocu-sim key, default ``ros1``; ignored by ROS): the
+  scale-mode grading of ROS 1 (above) or of Nav2: a pixel that is not fully opaque is unknown,
+  an RGB(A) image's alpha is its real alpha (ROS 1 takes the last channel), and the grade is
+  ``rint(100 (p - free) / (occ - free))`` (round half to even).
+* a non-zero origin yaw (ROS 1 and Nav2 accept it) is honoured by resampling: the whole ocu-sim
+  stack (planners, laser, costmaps) works on axis-aligned grids, so the rotated grid is
+  resampled on load onto an axis-aligned grid of the same resolution covering it, nearest
+  neighbour (each new cell takes the source cell under its centre; outside the source:
+  unknown), and a warning says so. A multiple of 90 degrees is lossless.
 
 Writing (:func:`save_map_yaml`) follows ``map_saver``: P5 PGM with occupied 0, free 254,
 unknown 205 and thresholds 0.65 / 0.196, so a save/load round trip is exact.
@@ -20,6 +31,8 @@ unknown 205 and thresholds 0.65 / 0.196, so a save/load round trip is exact.
 from __future__ import annotations
 
 import math
+import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,10 +43,16 @@ from ocu_server.arena.errors import ArenaError
 from ocu_server.arena.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyMap
 from ocu_server.arena.yamlio import load_yaml_mapping
 
-__all__ = ["load_map_yaml", "read_map_image", "save_map_yaml", "trinary_from_image"]
+__all__ = ["MapFileWarning", "load_map_yaml", "read_map_image", "rotate_grid", "save_map_yaml",
+           "trinary_from_image"]
 
 _REQUIRED = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
 _MODES = ("trinary", "scale", "raw")
+_SCALE_ROUNDINGS = ("ros1", "nav2")
+
+
+class MapFileWarning(UserWarning):
+    """A map file was loaded with a change (e.g. a rotated origin resampled)."""
 
 
 def _number(path: Path, key: str, value: Any) -> float:
@@ -82,13 +101,31 @@ def read_map_image(image_path: Path, yaml_path: Path | None = None) -> npt.NDArr
 
 
 def trinary_from_image(pixels: npt.NDArray[np.float64], *, negate: bool, occupied_thresh: float,
-                       free_thresh: float, mode: str = "trinary") -> npt.NDArray[np.int8]:
-    """map_server's pixel -> cell rule on an ``(H, W, C)`` image (row 0 = top).
+                       free_thresh: float, mode: str = "trinary",
+                       scale_rounding: str = "ros1") -> npt.NDArray[np.int8]:
+    """map_server's pixel -> cell rule on an ``(H, W, C)`` image (row 0 = top); ``mode``
+    trinary, scale (graded as ``scale_rounding``: ros1 or nav2) or raw (Nav2's rule).
 
     Returns the grid in OccupancyGrid order (row 0 = bottom).
     """
     n_channels = pixels.shape[2]
     has_alpha = n_channels in (2, 4)
+    if mode == "raw":
+        colour = pixels[:, :, :n_channels - 1] if has_alpha else pixels
+        raw = np.round(colour.mean(axis=2))
+        cells = np.where((raw >= 0) & (raw <= 100), raw, -1).astype(np.int8)
+        return np.ascontiguousarray(cells[::-1])
+    if mode == "scale" and scale_rounding == "nav2":
+        colour = pixels[:, :, :n_channels - 1] if has_alpha else pixels
+        shade = colour.mean(axis=2) / 255.0
+        p = shade if negate else 1.0 - shade
+        opaque = pixels[:, :, -1] >= 255.0 if has_alpha else np.ones(shade.shape, bool)
+        grade = np.rint((p - free_thresh) / (occupied_thresh - free_thresh) * 100.0)
+        cells = np.clip(grade, 0, 100).astype(np.int8)
+        cells[p > occupied_thresh] = OCCUPIED
+        cells[p < free_thresh] = FREE
+        cells[~opaque] = UNKNOWN
+        return np.ascontiguousarray(cells[::-1])
     # map_server averages alpha in trinary mode; in scale mode it excludes it.
     avg_channels = n_channels if (mode == "trinary" or not has_alpha) else n_channels - 1
     avg = pixels[:, :, :avg_channels].sum(axis=2) / float(avg_channels)
@@ -109,9 +146,46 @@ def trinary_from_image(pixels: npt.NDArray[np.float64], *, negate: bool, occupie
     return np.ascontiguousarray(out[::-1])
 
 
-def load_map_yaml(path: Path | str) -> OccupancyMap:
-    """Read a ROS map_server YAML file and its image into an :class:`OccupancyMap`."""
+def rotate_grid(data: npt.NDArray[np.int8], resolution: float, origin_x: float,
+                origin_y: float, yaw: float) -> OccupancyMap:
+    """Resample a grid whose lower-left corner is at ``(origin_x, origin_y)`` (m) and whose
+    x axis points at ``yaw`` (rad, world frame) onto an axis-aligned grid of the same resolution
+    that covers it (nearest neighbour: each new cell takes the source cell under its centre;
+    cells outside the source are unknown)."""
+    h, w = data.shape
+    c, s = math.cos(yaw), math.sin(yaw)
+    lx = np.array([0.0, w, 0.0, w]) * resolution
+    ly = np.array([0.0, 0.0, h, h]) * resolution
+    cx, cy = origin_x + c * lx - s * ly, origin_y + s * lx + c * ly
+    # Round the corner box to the cell grid first so 90-degree turns keep their exact size.
+    x0, y0 = float(cx.min()), float(cy.min())
+    nw = max(1, math.ceil((float(cx.max()) - x0) / resolution - 1e-6))
+    nh = max(1, math.ceil((float(cy.max()) - y0) / resolution - 1e-6))
+    xs = x0 + (np.arange(nw) + 0.5) * resolution - origin_x
+    ys = y0 + (np.arange(nh) + 0.5) * resolution - origin_y
+    gx, gy = np.meshgrid(xs, ys)  # (nh, nw) world offsets of the new cell centres
+    si = np.floor((c * gx + s * gy) / resolution).astype(np.int64)   # source column
+    sj = np.floor((-s * gx + c * gy) / resolution).astype(np.int64)  # source row
+    inside = (si >= 0) & (si < w) & (sj >= 0) & (sj < h)
+    out = np.full((nh, nw), UNKNOWN, dtype=np.int8)
+    out[inside] = data[sj[inside], si[inside]]
+    return OccupancyMap(out, resolution, x0, y0)
+
+
+def load_map_yaml(path: Path | str, *,
+                  warn: Callable[[str], None] | None = None) -> OccupancyMap:
+    """Read a ROS map_server YAML file and its image into an :class:`OccupancyMap`.
+
+    Changes made on load (a rotated origin resampled, an ignored key) are reported through
+    ``warn`` (default: :func:`warnings.warn` with :class:`MapFileWarning`)."""
     path = Path(path)
+
+    def _warn(msg: str) -> None:
+        if warn is not None:
+            warn(msg)
+        else:
+            warnings.warn(f"{path}: {msg}", MapFileWarning, stacklevel=3)
+
     doc, _ = load_yaml_mapping(path)
     for key in _REQUIRED:
         if key not in doc:
@@ -126,9 +200,6 @@ def load_map_yaml(path: Path | str) -> OccupancyMap:
     if not isinstance(origin, list) or len(origin) != 3:
         raise ArenaError(path, "origin", f"must be [x, y, yaw], got {origin!r}")
     ox, oy, oyaw = (_number(path, f"origin[{i}]", v) for i, v in enumerate(origin))
-    if abs(oyaw) > 1e-9:
-        raise ArenaError(path, "origin[2]",
-                         f"a rotated map (yaw {oyaw} rad) is not supported; use yaw 0")
     negate_raw = doc["negate"]
     if isinstance(negate_raw, bool):
         negate = negate_raw
@@ -148,17 +219,31 @@ def load_map_yaml(path: Path | str) -> OccupancyMap:
     mode = doc.get("mode", "trinary")
     if mode not in _MODES:
         raise ArenaError(path, "mode", f"must be one of {', '.join(_MODES)}, got {mode!r}")
-    if mode == "raw":
-        raise ArenaError(path, "mode", "mode 'raw' is not supported; use trinary or scale")
     if mode == "scale" and occ_th <= free_th:
         raise ArenaError(path, "occupied_thresh", "scale mode needs occupied_thresh > free_thresh")
+    rounding = doc.get("scale_rounding", "ros1")
+    if rounding not in _SCALE_ROUNDINGS:
+        raise ArenaError(path, "scale_rounding",
+                         f"must be one of {', '.join(_SCALE_ROUNDINGS)}, got {rounding!r}")
+    if mode == "raw" and negate:
+        _warn("negate is ignored in raw mode (as Nav2 does)")
     image_path = Path(image).expanduser()
     if not image_path.is_absolute():
         image_path = path.parent / image_path
     pixels = read_map_image(image_path, path)
     data = trinary_from_image(pixels, negate=negate, occupied_thresh=occ_th,
-                              free_thresh=free_th, mode=str(mode))
-    return OccupancyMap(data, resolution, ox, oy)
+                              free_thresh=free_th, mode=str(mode), scale_rounding=str(rounding))
+    if abs(oyaw) <= 1e-9:
+        return OccupancyMap(data, resolution, ox, oy)
+    rotated = rotate_grid(data, resolution, ox, oy, oyaw)
+    quarter = oyaw / (math.pi / 2)
+    how = ("lossless (a multiple of 90 degrees)" if abs(quarter - round(quarter)) < 1e-9
+           else "nearest neighbour, cells may move by up to half a cell diagonal")
+    _warn(f"origin yaw {oyaw:g} rad: the {data.shape[1]} x {data.shape[0]} grid was resampled "
+          f"onto an axis-aligned {rotated.width} x {rotated.height} grid with origin "
+          f"({rotated.origin_x:.3f}, {rotated.origin_y:.3f}) ({how}); ocu-sim works on "
+          "axis-aligned grids")
+    return rotated
 
 
 def _fmt(v: float) -> str:
