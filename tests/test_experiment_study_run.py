@@ -70,6 +70,10 @@ def test_full_study(tmp_path: Path) -> None:
         assert counts["questionnaires"] == 1
         assert counts["samples"] == pytest.approx(s["sim_time_s"] * 20, abs=1)  # every tick
         assert counts["task_items"] == 10 and counts["task_answers"] == 10
+        assert counts["scans"] == pytest.approx(s["sim_time_s"] * 10, abs=1)  # laser rate
+        scans = store.load_scans(t.id)
+        assert all(len(sc.ranges) == 271 for sc in scans)  # 1081 beams, every 4th
+        assert np.isfinite(scans[-1].ranges).any()
         log = store.load_log(t.id)
         assert np.all(np.diff(log.samples["t"]) <= 0.1 + 1e-9)  # >= 10 Hz, no gaps
         m = trial_metrics(log)

@@ -9,14 +9,21 @@ Whoever runs the trial (server session or headless batch) calls, per tick::
     recorder.record(trial.snapshot(), events)
 
 and at the end ``recorder.finish("completed" | "aborted", reason)``.
+
+Besides samples and events it keeps the robot's laser scans (decimated) and the global plan
+when it changes, as :class:`~ocu_server.experiment.scans.RecordingConfig` says (``recording``
+of the study; both on by default). Scans and plans are committed with the samples of the same
+flush, in the same transaction.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
+from ocu_server.experiment.scans import RecordingConfig, encode_plan, encode_ranges
 from ocu_server.experiment.store import Store, TrialRecord, to_json
 from ocu_server.tasks.mental_rotation import card_truth
 from ocu_server.trial.types import Event, TrialState
@@ -40,7 +47,8 @@ class TrialRecorder:
 
     def __init__(self, store: Store, trial_id: int, *, commit_every_s: float = 1.0,
                  commit_every_wall_s: float = 1.0, sample_every: int = 1,
-                 wall_clock: Callable[[], float] = time.monotonic) -> None:
+                 wall_clock: Callable[[], float] = time.monotonic,
+                 recording: RecordingConfig | None = None) -> None:
         tr = store.get_trial(trial_id)
         if tr.status != "running":
             from ocu_server.experiment.errors import StudyError
@@ -56,6 +64,17 @@ class TrialRecorder:
         self._items: list[tuple[Any, ...]] = []
         self._answers: list[tuple[Any, ...]] = []
         self._truth: dict[str, list[str]] = {}
+        self.recording = recording if recording is not None else RecordingConfig()
+        laser = (tr.config or {}).get("laser") or {}
+        self._range_min = float(laser.get("range_min", 0.0))
+        self._scans: list[tuple[Any, ...]] = []
+        self._plans: list[tuple[Any, ...]] = []
+        self._last_scan_t: float | None = None
+        self._last_plan_version: int | None = None
+        self._last_plan_t = -math.inf
+        self._pending_plan: tuple[Any, ...] | None = None
+        self.scans_written = 0
+        self.plans_written = 0
         self._seq = 0
         self._last_t = 0.0
         self._last_commit_t = 0.0
@@ -74,7 +93,38 @@ class TrialRecorder:
             self._samples.append(sample_row(state))
             self._last_tick = state.tick
         self._last_t = state.t
+        if self.recording.scans:
+            self._record_scan(state)
+        if self.recording.plans:
+            self._record_plan(state)
         return self.maybe_flush()
+
+    def _record_scan(self, state: TrialState) -> None:
+        sc = state.scan
+        if sc is None or sc.t == self._last_scan_t:
+            return
+        rate = self.recording.scan_rate_hz
+        if (rate is not None and self._last_scan_t is not None
+                and sc.t - self._last_scan_t < 1.0 / rate - 1e-9):
+            return
+        step = self.recording.scan_beam_step
+        lp = sc.laser_pose
+        self._scans.append((state.tick, sc.t, lp.x, lp.y, lp.theta, sc.angle_min,
+                            sc.angle_increment * step, self._range_min, sc.range_max,
+                            encode_ranges(sc.ranges, sc.range_max, step)))
+        self._last_scan_t = sc.t
+
+    def _record_plan(self, state: TrialState) -> None:
+        if state.path_version != self._last_plan_version:
+            self._last_plan_version = state.path_version
+            pts = (b"" if state.path is None
+                   else encode_plan(state.path, self.recording.plan_tolerance_m))
+            self._pending_plan = (state.tick, state.t, state.path_version, pts)
+        if (self._pending_plan is not None
+                and state.t - self._last_plan_t >= self.recording.plan_min_interval_s - 1e-9):
+            self._plans.append(self._pending_plan)
+            self._last_plan_t = state.t
+            self._pending_plan = None
 
     def add_events(self, events: Sequence[Event]) -> None:
         """Log events (also ones outside a tick, e.g. an experimenter's trigger)."""
@@ -141,19 +191,27 @@ class TrialRecorder:
 
     def flush(self) -> None:
         """Commit everything buffered (one transaction)."""
-        if self._samples or self._events or self._items or self._answers:
+        if self._samples or self._events or self._items or self._answers or self._scans \
+                or self._plans:
             self.store.append_log(self.trial_id, self._samples, self._events, self._items,
-                                  self._answers)
+                                  self._answers, scans=self._scans, plans=self._plans)
             self.samples_written += len(self._samples)
             self.events_written += len(self._events)
+            self.scans_written += len(self._scans)
+            self.plans_written += len(self._plans)
             self.flushes += 1
             self._samples, self._events, self._items, self._answers = [], [], [], []
+            self._scans, self._plans = [], []
         self._last_commit_t = self._last_t
         self._last_commit_wall = self._clock()
 
     def finish(self, status: Literal["completed", "aborted"] = "completed",
                reason: str | None = None) -> TrialRecord:
-        """Flush and end the trial in the store."""
+        """Flush (with the last plan, even if it came sooner than the interval) and end the
+        trial in the store."""
+        if self._pending_plan is not None:
+            self._plans.append(self._pending_plan)
+            self._pending_plan = None
         self.flush()
         self.closed = True
         return self.store.finish_trial(self.trial_id, status, reason=reason,

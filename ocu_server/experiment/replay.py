@@ -17,10 +17,16 @@ Row ``k`` is written with ``t = k / sim_rate_hz`` (s), the time the live switche
 ``loa_changed`` event with (rounded to 1e-9 s like the Trial's events). This needs a sample
 for EVERY simulation tick — the recorder's default (``sample_every = 1``); a log with gaps is
 refused (:class:`ReplayError`).
+
+:class:`TrialPlayback` replays what the robot and the OCU showed: per logged sample the true
+and estimated pose (m, rad, world frame), the robot's latest recorded laser scan and the
+global plan at that time (from the store's ``scans`` and ``plans``), for viewers and exports.
 """
 
 from __future__ import annotations
 
+import bisect
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ocu_server.experiment.errors import StudyError
+from ocu_server.experiment.scans import ScanRecord
 from ocu_server.experiment.store import Store, TrialLog
 from ocu_server.switching import (
     Emics,
@@ -39,10 +46,12 @@ from ocu_server.switching import (
 from ocu_server.trial.config import TrialConfig
 
 __all__ = [
+    "PlaybackFrame",
     "ReplayError",
     "ReplayInputs",
     "ReplayResult",
     "SwitcherConfig",
+    "TrialPlayback",
     "logged_switch_times",
     "replay_inputs",
     "replay_trial",
@@ -154,3 +163,50 @@ def logged_switch_times(log: TrialLog | Any, initiator: str = "emics") -> list[f
     """Times (s) of the logged ``loa_changed`` events by ``initiator``."""
     return [float(e["t"]) for e in log.events
             if e["type"] == "loa_changed" and e.get("initiator") == initiator]
+
+
+@dataclass(frozen=True)
+class PlaybackFrame:
+    """One logged sample with what the OCU showed then: sim time ``t`` (s), true pose and
+    estimate (x, y, theta: m, m, rad, world frame), the latest scan (None before the first
+    recorded one) and the global plan ((N, 2) m; None = no plan)."""
+
+    index: int
+    t: float
+    pose: tuple[float, float, float]
+    estimate: tuple[float, float, float]
+    scan: ScanRecord | None
+    plan: F64 | None
+
+
+class TrialPlayback:
+    """A recorded trial, replayable sample by sample with its recorded scans and plans."""
+
+    def __init__(self, store: Store, trial_id: int) -> None:
+        self.log = store.load_log(trial_id)
+        self.scans = store.load_scans(trial_id)
+        self.plans = store.load_plans(trial_id)
+        self._scan_t = [sc.t for sc in self.scans]
+        self._plan_t = [p[1] for p in self.plans]
+
+    def scan_at(self, t: float) -> ScanRecord | None:
+        """The latest scan taken at or before ``t`` (s)."""
+        i = bisect.bisect_right(self._scan_t, t + 1e-9)
+        return self.scans[i - 1] if i else None
+
+    def plan_at(self, t: float) -> F64 | None:
+        """The global plan shown at ``t`` (s); None when there was none."""
+        i = bisect.bisect_right(self._plan_t, t + 1e-9)
+        if not i:
+            return None
+        pts = self.plans[i - 1][3]
+        return pts if len(pts) else None
+
+    def frames(self) -> Iterator[PlaybackFrame]:
+        s = self.log.samples
+        for i in range(len(s["t"])):
+            t = float(s["t"][i])
+            yield PlaybackFrame(
+                i, t, (float(s["x"][i]), float(s["y"][i]), float(s["theta"][i])),
+                (float(s["est_x"][i]), float(s["est_y"][i]), float(s["est_theta"][i])),
+                self.scan_at(t), self.plan_at(t))

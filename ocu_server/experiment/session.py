@@ -110,7 +110,8 @@ def prepare_trial(store: Store, trial_id: int, *, simulated: bool, seed: int | N
     record = store.start_trial(trial_id, seed=s, config=config.model_dump(mode="json"),
                                simulated=simulated, placements=placements_of(arena),
                                force=force)
-    recorder = TrialRecorder(store, trial_id, **(recorder_kwargs or {}))
+    recorder = TrialRecorder(store, trial_id,
+                             **{"recording": study.recording, **(recorder_kwargs or {})})
     if record.kind == "baseline":
         baseline = study.baseline
         trial.trigger_task(baseline.task if baseline is not None else "mental_rotation")

@@ -34,13 +34,16 @@ import numpy as np
 import platformdirs
 
 from ocu_server.experiment.errors import StudyError
+from ocu_server.experiment.scans import ScanRecord, decode_plan, decode_ranges
 from ocu_server.experiment.study import StudyDefinition, check_participant_code, parse_study
 from ocu_server.tasks.tlx import TlxError, TlxScore, parse_tlx
 
 __all__ = [
     "DB_FILENAME",
     "MIGRATIONS",
+    "PLAN_COLUMNS",
     "SAMPLE_COLUMNS",
+    "SCAN_COLUMNS",
     "TRIAL_STATUSES",
     "ParticipantRecord",
     "Store",
@@ -163,7 +166,38 @@ MIGRATIONS: tuple[str, ...] = (
         UNIQUE (trial_id, kind)
     );
     """,
+    # 2: recorded laser scans and global plans (ocu_server.experiment.scans packs the blobs).
+    # Rowid tables: their rows (about 0.5 kB) are too big for WITHOUT ROWID to pay.
+    """
+    CREATE TABLE scans (
+        trial_id INTEGER NOT NULL REFERENCES trials(id),
+        tick INTEGER NOT NULL,
+        t REAL NOT NULL,
+        laser_x REAL NOT NULL, laser_y REAL NOT NULL, laser_theta REAL NOT NULL,
+        angle_min REAL NOT NULL,
+        angle_increment REAL NOT NULL,
+        range_min REAL NOT NULL,
+        range_max REAL NOT NULL,
+        ranges_cm BLOB NOT NULL,
+        UNIQUE (trial_id, tick)
+    );
+    CREATE TABLE plans (
+        trial_id INTEGER NOT NULL REFERENCES trials(id),
+        tick INTEGER NOT NULL,
+        t REAL NOT NULL,
+        version INTEGER NOT NULL,
+        points_f32 BLOB NOT NULL,
+        UNIQUE (trial_id, tick)
+    );
+    """,
 )
+
+SCAN_COLUMNS: tuple[str, ...] = (
+    "tick", "t", "laser_x", "laser_y", "laser_theta", "angle_min", "angle_increment",
+    "range_min", "range_max", "ranges_cm")
+"""A ``scans`` row (after ``trial_id``); ``ranges_cm`` from :func:`scans.encode_ranges`."""
+PLAN_COLUMNS: tuple[str, ...] = ("tick", "t", "version", "points_f32")
+"""A ``plans`` row (after ``trial_id``); ``points_f32`` from :func:`scans.encode_plan`."""
 
 
 def default_db_path() -> Path:
@@ -626,11 +660,13 @@ class Store:
     def append_log(self, trial_id: int, samples: Sequence[Sequence[Any]],
                    events: Sequence[tuple[int, float, str, str]],
                    task_items: Sequence[Sequence[Any]] = (),
-                   task_answers: Sequence[Sequence[Any]] = ()) -> None:
+                   task_answers: Sequence[Sequence[Any]] = (), *,
+                   scans: Sequence[Sequence[Any]] = (),
+                   plans: Sequence[Sequence[Any]] = ()) -> None:
         """One recorder flush, in one transaction. Rows follow :data:`SAMPLE_COLUMNS`; events are
         (seq, t, type, data_json); task items (prompt_id, kind, item_index, t_prompt, region,
         content_json, truth); task answers (prompt_id, item_index, t, response, answer_json,
-        correct)."""
+        correct); scans :data:`SCAN_COLUMNS`; plans :data:`PLAN_COLUMNS`."""
         with self.transaction() as c:
             row = c.execute("SELECT status FROM trials WHERE id = ?", (trial_id,)).fetchone()
             if row is None or row[0] != "running":
@@ -653,6 +689,14 @@ class Store:
                 c.executemany("INSERT INTO task_answers (trial_id, prompt_id, item_index, t, "
                               "response, answer_json, correct) VALUES (?, ?, ?, ?, ?, ?, ?)",
                               [(trial_id, *r) for r in task_answers])
+            if scans:
+                c.executemany(f"INSERT OR REPLACE INTO scans (trial_id, {', '.join(SCAN_COLUMNS)}) "
+                              f"VALUES ({', '.join('?' * (len(SCAN_COLUMNS) + 1))})",
+                              [(trial_id, *r) for r in scans])
+            if plans:
+                c.executemany(f"INSERT OR REPLACE INTO plans (trial_id, {', '.join(PLAN_COLUMNS)}) "
+                              f"VALUES ({', '.join('?' * (len(PLAN_COLUMNS) + 1))})",
+                              [(trial_id, *r) for r in plans])
             last_t = samples[-1][1] if samples else None
             c.execute("UPDATE trials SET heartbeat_at = ?, sim_time_s = COALESCE(?, sim_time_s) "
                       "WHERE id = ?", (time.time(), last_t, trial_id))
@@ -712,10 +756,40 @@ class Store:
                                             "questionnaires WHERE trial_id = ?", (trial_id,))}
         return TrialLog(tr, events, samples, items, answers, qs)
 
+    def load_scans(self, trial_id: int) -> list[ScanRecord]:
+        """The recorded scans of a trial in time order (ranges in m, +inf = no return)."""
+        self.get_trial(trial_id)
+        return [ScanRecord(tick=int(r[0]), t=float(r[1]), laser_x=float(r[2]),
+                           laser_y=float(r[3]), laser_theta=float(r[4]), angle_min=float(r[5]),
+                           angle_increment=float(r[6]), range_min=float(r[7]),
+                           range_max=float(r[8]), ranges=decode_ranges(r[9]))
+                for r in self.conn.execute(
+                    f"SELECT {', '.join(SCAN_COLUMNS)} FROM scans WHERE trial_id = ? "
+                    "ORDER BY tick", (trial_id,))]
+
+    def load_plans(self, trial_id: int) -> list[tuple[int, float, int, np.ndarray[Any, Any]]]:
+        """The recorded global plans of a trial: (tick, t (s), version, (N, 2) points (m));
+        an empty array = no plan from then on."""
+        self.get_trial(trial_id)
+        return [(int(r[0]), float(r[1]), int(r[2]), decode_plan(r[3]))
+                for r in self.conn.execute(
+                    f"SELECT {', '.join(PLAN_COLUMNS)} FROM plans WHERE trial_id = ? "
+                    "ORDER BY tick", (trial_id,))]
+
+    def blob_bytes(self, trial_id: int) -> dict[str, int]:
+        """Bytes of scan and plan blobs stored for one trial."""
+        out = {}
+        for table, col in (("scans", "ranges_cm"), ("plans", "points_f32")):
+            out[table] = int(self.conn.execute(
+                f"SELECT COALESCE(SUM(LENGTH({col})), 0) FROM {table} WHERE trial_id = ?",
+                (trial_id,)).fetchone()[0])
+        return out
+
     def counts(self, trial_id: int) -> dict[str, int]:
         """Row counts per table for one trial."""
         out = {}
-        for table in ("events", "samples", "task_items", "task_answers", "questionnaires"):
+        for table in ("events", "samples", "task_items", "task_answers", "questionnaires",
+                      "scans", "plans"):
             out[table] = int(self.conn.execute(f"SELECT COUNT(*) FROM {table} WHERE trial_id = ?",
                                                (trial_id,)).fetchone()[0])
         return out

@@ -17,6 +17,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ocu_server.experiment.errors import StudyError
+from ocu_server.experiment.scans import RecordingConfig
 from ocu_server.switching import ControlMode
 from ocu_server.trial.config import SwitcherKind, TrialConfig
 
@@ -87,6 +88,9 @@ class StudyDefinition(_Model):
     trial_time_limit_s: float | None = Field(default=900.0, gt=0.0, le=86400.0)
     localisation: Literal["amcl", "truth"] = "amcl"
     seed: int = Field(default=0, ge=0, lt=2**63, description="base of the per-trial seeds")
+    recording: RecordingConfig = Field(
+        default_factory=RecordingConfig,
+        description="what is logged besides samples and events (laser scans, global plans)")
 
     @model_validator(mode="after")
     def _unique(self) -> Self:
