@@ -54,6 +54,9 @@ def test_cli_flow(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
         return
     assert _run(["export", "clistudy", "--out", str(tmp_path / "y"), "--mcap", "--db", db]) == 0
     assert len(list((tmp_path / "y" / "mcap").glob("*.mcap"))) == 1
+    assert _run(["export", "clistudy", "--out", str(tmp_path / "z"), "--mcap", "--trial", "999",
+                 "--no-scans", "--db", db]) == 0
+    assert not list((tmp_path / "z" / "mcap").glob("*.mcap"))  # no trial 999: no MCAP
 
 
 def test_cli_errors_are_one_line(tmp_path: Path) -> None:

@@ -131,11 +131,13 @@ def _cmd_export(args: argparse.Namespace) -> int:
         if args.mcap:
             from ocu_server.experiment.mcap_export import export_trial_mcap
 
+            only = set(args.trial or ())
             for t in store.list_trials(args.study):
-                if t.status != "planned":
+                if t.status != "planned" and (not only or t.id in only):
                     name = f"{args.study}_{t.participant}_{t.order_index:02d}_{t.condition}"
                     files.append(export_trial_mcap(store, t.id, Path(args.out) / "mcap"
-                                                   / f"{name}_a{t.attempt}.mcap"))
+                                                   / f"{name}_a{t.attempt}.mcap",
+                                                   scans=not args.no_scans))
     for f in files:
         print(f)
     return 0
@@ -208,5 +210,9 @@ def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     e.add_argument("--out", required=True, metavar="DIR")
     e.add_argument("--mcap", action="store_true",
                    help="also one MCAP file per trial (Foxglove; needs the mcap package)")
+    e.add_argument("--trial", type=int, action="append", metavar="ID",
+                   help="with --mcap: only this trial (repeatable; default: every trial run)")
+    e.add_argument("--no-scans", action="store_true",
+                   help="with --mcap: leave the recorded laser scans out (smaller files)")
     _db_arg(e)
     e.set_defaults(func=handle_user_errors(_cmd_export))
