@@ -163,12 +163,12 @@ def rotate_grid(data: npt.NDArray[np.int8], resolution: float, origin_x: float,
     nh = max(1, math.ceil((float(cy.max()) - y0) / resolution - 1e-6))
     xs = x0 + (np.arange(nw) + 0.5) * resolution - origin_x
     ys = y0 + (np.arange(nh) + 0.5) * resolution - origin_y
-    gx, gy = np.meshgrid(xs, ys)  # (nh, nw) world offsets of the new cell centres
-    si = np.floor((c * gx + s * gy) / resolution).astype(np.int64)   # source column
-    sj = np.floor((-s * gx + c * gy) / resolution).astype(np.int64)  # source row
+    # source cell coordinates of the new cell centres, (nh, nw), by broadcasting 1-D terms
+    si = np.floor((c / resolution) * xs[None, :] + (s / resolution) * ys[:, None])
+    sj = np.floor((-s / resolution) * xs[None, :] + (c / resolution) * ys[:, None])
     inside = (si >= 0) & (si < w) & (sj >= 0) & (sj < h)
-    out = np.full((nh, nw), UNKNOWN, dtype=np.int8)
-    out[inside] = data[sj[inside], si[inside]]
+    picked = data[np.clip(sj, 0, h - 1).astype(np.intp), np.clip(si, 0, w - 1).astype(np.intp)]
+    out = np.where(inside, picked, UNKNOWN).astype(np.int8)
     return OccupancyMap(out, resolution, x0, y0)
 
 
