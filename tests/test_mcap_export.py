@@ -200,13 +200,13 @@ def test_frames_scans_and_plan(exported: dict[str, Any]) -> None:
 def test_no_return_is_json_infinity() -> None:
     """JSON has no Infinity literal: a no-return beam is written 1e999, which both Python and
     JavaScript (Foxglove's JSON.parse) read as +Infinity."""
-    from ocu_server.experiment.mcap_export import _scan_msg
+    from ocu_server.experiment.mcap_export import scan_message
     from ocu_server.experiment.scans import ScanRecord
 
     sc = ScanRecord(tick=2, t=0.1, laser_x=0.0, laser_y=0.0, laser_theta=0.0, angle_min=-1.0,
                     angle_increment=0.5, range_min=0.02, range_max=30.0,
                     ranges=np.array([1.0, np.inf, 2.5, np.inf, 29.99]))
-    text = _scan_msg(sc).decode()
+    text = scan_message(sc).decode()
     assert "Infinity" not in text and text.count("1e999") == 2
     back = json.loads(text, parse_constant=_no_constants)
     assert back["ranges"] == [1.0, math.inf, 2.5, math.inf, 29.99]

@@ -60,7 +60,10 @@ from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.scans import ScanRecord
 from ocu_server.experiment.store import SAMPLE_COLUMNS, Store, TrialLog
 
-__all__ = ["FOXGLOVE_SCHEMAS", "event_schema", "export_trial_mcap", "state_schema"]
+__all__ = ["FOXGLOVE_SCHEMAS", "dumps", "event_message", "event_schema", "event_summary",
+           "export_trial_mcap", "foxglove_schema", "frame_transforms", "goal_message",
+           "grid_message", "log_message", "plan_message", "scan_message", "sim_ns",
+           "state_message", "state_schema", "static_transforms"]
 
 FOXGLOVE_SCHEMAS = ("Grid", "FrameTransforms", "LaserScan", "PosesInFrame", "PoseInFrame", "Log")
 """The official Foxglove schemas used (``foxglove.<name>``; files in ``foxglove_schemas/``)."""
@@ -150,17 +153,17 @@ def event_schema() -> dict[str, Any]:
 
 
 @cache
-def _foxglove_schema(name: str) -> bytes:
+def foxglove_schema(name: str) -> bytes:
     return (resources.files("ocu_server.experiment") / "foxglove_schemas"
             / f"{name}.json").read_bytes()
 
 
 # -- messages ---------------------------------------------------------------------------------
-def _ns(t: float) -> int:
+def sim_ns(t: float) -> int:
     return max(0, round(t * 1e9))
 
 
-def _stamp(ns: int) -> dict[str, int]:
+def stamp(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
@@ -168,20 +171,20 @@ def _quat(theta: float) -> dict[str, float]:
     return {"x": 0.0, "y": 0.0, "z": math.sin(theta / 2), "w": math.cos(theta / 2)}
 
 
-def _pose(x: float, y: float, theta: float) -> dict[str, Any]:
+def pose_dict(x: float, y: float, theta: float) -> dict[str, Any]:
     return {"position": {"x": x, "y": y, "z": 0.0}, "orientation": _quat(theta)}
 
 
-def _tf(ns: int, parent: str, child: str, x: float, y: float, theta: float) -> dict[str, Any]:
-    return {"timestamp": _stamp(ns), "parent_frame_id": parent, "child_frame_id": child,
+def transform(ns: int, parent: str, child: str, x: float, y: float, theta: float) -> dict[str, Any]:
+    return {"timestamp": stamp(ns), "parent_frame_id": parent, "child_frame_id": child,
             "translation": {"x": x, "y": y, "z": 0.0}, "rotation": _quat(theta)}
 
 
-def _dumps(msg: dict[str, Any]) -> bytes:
+def dumps(msg: dict[str, Any]) -> bytes:
     return json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
 
 
-def _grid_msg(occ: Any) -> dict[str, Any]:
+def grid_message(occ: Any) -> dict[str, Any]:
     """An occupancy grid (-1/0..100) as a foxglove.Grid with an ``occupancy`` int8 field and
     RGBA colour fields (occupied black, free near-white, unknown translucent grey)."""
     d = np.asarray(occ.data, dtype=np.int8)
@@ -196,19 +199,19 @@ def _grid_msg(occ: Any) -> dict[str, Any]:
     fields = [{"name": "occupancy", "offset": 0, "type": 2}]  # INT8
     fields += [{"name": n, "offset": i + 1, "type": 1}  # UINT8
                for i, n in enumerate(("red", "green", "blue", "alpha"))]
-    return {"timestamp": _stamp(0), "frame_id": "map",
-            "pose": _pose(float(occ.origin_x), float(occ.origin_y), 0.0),
+    return {"timestamp": stamp(0), "frame_id": "map",
+            "pose": pose_dict(float(occ.origin_x), float(occ.origin_y), 0.0),
             "column_count": int(d.shape[1]),
             "cell_size": {"x": float(occ.resolution), "y": float(occ.resolution)},
             "row_stride": int(d.shape[1]) * 5, "cell_stride": 5, "fields": fields,
             "data": base64.b64encode(cells.tobytes()).decode("ascii")}
 
 
-def _scan_msg(sc: ScanRecord) -> bytes:
-    ns = _ns(sc.t)
+def scan_message(sc: ScanRecord) -> bytes:
+    ns = sim_ns(sc.t)
     n = len(sc.ranges)
     ranges = [1e999 if not math.isfinite(r) else round(float(r), 3) for r in sc.ranges]
-    msg = {"timestamp": _stamp(ns), "frame_id": "laser", "pose": _pose(0.0, 0.0, 0.0),
+    msg = {"timestamp": stamp(ns), "frame_id": "laser", "pose": pose_dict(0.0, 0.0, 0.0),
            "start_angle": sc.angle_min,
            "end_angle": sc.angle_min + max(n - 1, 0) * sc.angle_increment,
            "ranges": ranges, "intensities": []}
@@ -216,17 +219,17 @@ def _scan_msg(sc: ScanRecord) -> bytes:
     return json.dumps(msg, separators=(",", ":")).replace("Infinity", "1e999").encode()
 
 
-def _plan_msg(ns: int, pts: npt.NDArray[np.float64]) -> dict[str, Any]:
+def plan_message(ns: int, pts: npt.NDArray[np.float64]) -> dict[str, Any]:
     poses = []
     for i in range(len(pts)):
         j = min(i + 1, len(pts) - 1)
         k = j - 1 if j == i else i
         heading = math.atan2(pts[j, 1] - pts[k, 1], pts[j, 0] - pts[k, 0]) if j != k else 0.0
-        poses.append(_pose(float(pts[i, 0]), float(pts[i, 1]), heading))
-    return {"timestamp": _stamp(ns), "frame_id": "map", "poses": poses}
+        poses.append(pose_dict(float(pts[i, 0]), float(pts[i, 1]), heading))
+    return {"timestamp": stamp(ns), "frame_id": "map", "poses": poses}
 
 
-def _summary(ev: dict[str, Any]) -> str:
+def event_summary(ev: dict[str, Any]) -> str:
     ty = ev["type"]
     if ty == "loa_changed":
         why = f": {ev['reason']}" if ev.get("reason") else ""
@@ -248,19 +251,68 @@ def _summary(ev: dict[str, Any]) -> str:
     return f"{ty} {json.dumps(rest, default=str, separators=(',', ':'))}"
 
 
+def event_message(ev: dict[str, Any]) -> dict[str, Any]:
+    """An ``/ocu/events`` message (:func:`event_schema`) from a logged event
+    ``{"seq", "t", "type", **data}``."""
+    ns = sim_ns(float(ev["t"]))
+    return {"timestamp": stamp(ns), "seq": int(ev["seq"]), "t": float(ev["t"]),
+            "type": str(ev["type"]), "summary": event_summary(ev),
+            "data": json_clean({k: v for k, v in ev.items() if k not in ("seq", "t", "type")})}
+
+
+def log_message(ev: dict[str, Any]) -> dict[str, Any]:
+    """A ``foxglove.Log`` line for a logged event (WARNING for collisions, refusals...)."""
+    level = 3 if ev["type"] in _WARN_EVENTS else 2  # WARNING / INFO
+    return {"timestamp": stamp(sim_ns(float(ev["t"]))), "level": level,
+            "message": event_summary(ev), "name": f"ocu-sim/{ev['type']}", "file": "",
+            "line": 0}
+
+
+def goal_message(ev: dict[str, Any]) -> dict[str, Any] | None:
+    """A ``/goal`` ``foxglove.PoseInFrame`` for an event that set a goal, else None."""
+    g = ev.get("goal")
+    if ev["type"] != "goal_status" or ev.get("status") != "active" or not isinstance(g, dict):
+        return None
+    return {"timestamp": stamp(sim_ns(float(ev["t"]))), "frame_id": "map",
+            "pose": pose_dict(float(g["x"]), float(g["y"]), float(g.get("theta") or 0.0))}
+
+
+def state_message(ns: int, row: dict[str, Any]) -> dict[str, Any]:
+    """An ``/ocu/state`` message (:func:`state_schema`) from one sample row (column -> value)."""
+    out: dict[str, Any] = {"timestamp": stamp(ns)}
+    for c, v in row.items():
+        out[c] = v.item() if hasattr(v, "item") else v
+    return dict(json_clean(out))
+
+
+def static_transforms(laser: dict[str, Any]) -> dict[str, Any]:
+    """``/tf_static``: map -> odom (identity) and base_link -> laser (the mount, m)."""
+    return {"transforms": [
+        transform(0, "map", "odom", 0.0, 0.0, 0.0),
+        transform(0, "base_link", "laser", float(laser.get("mount_x", -0.15)),
+                  float(laser.get("mount_y", 0.0)), 0.0)]}
+
+
+def frame_transforms(ns: int, pose: tuple[float, float, float],
+                     estimate: tuple[float, float, float]) -> dict[str, Any]:
+    """``/tf``: odom -> base_link (the estimate) and map -> base_link_truth (the truth)."""
+    return {"transforms": [transform(ns, "odom", "base_link", *estimate),
+                           transform(ns, "map", "base_link_truth", *pose)]}
+
+
 _Msg = tuple[int, int, bytes]
 """(log time ns, channel id, JSON data)"""
 _WARN_EVENTS = {"collision", "loa_refused", "deadman", "input_clamped", "input_rejected",
                 "task_answer_refused"}
 
 
-def _clean(v: Any) -> Any:
+def json_clean(v: Any) -> Any:
     if isinstance(v, float) and not math.isfinite(v):
         return None
     if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
+        return {str(k): json_clean(x) for k, x in v.items()}
     if isinstance(v, list | tuple):
-        return [_clean(x) for x in v]
+        return [json_clean(x) for x in v]
     return v
 
 
@@ -310,7 +362,7 @@ def _write(w: Any, pb: Any, log: TrialLog, *, scans: bool, world: bool) -> None:
             "started_at": tr.started_at or "", "ended_at": tr.ended_at or "",
             "end_reason": tr.end_reason or "", "time": "simulated, ns since the trial start"}
     w.add_metadata("ocu-sim.trial", meta)
-    fox = {n: w.register_schema(f"foxglove.{n}", "jsonschema", _foxglove_schema(n))
+    fox = {n: w.register_schema(f"foxglove.{n}", "jsonschema", foxglove_schema(n))
            for n in FOXGLOVE_SCHEMAS}
     own_state = w.register_schema("ocu.State", "jsonschema",
                                   json.dumps(state_schema(tuple(log.samples))).encode())
@@ -334,11 +386,9 @@ def _write(w: Any, pb: Any, log: TrialLog, *, scans: bool, world: bool) -> None:
     except (ArenaError, OSError) as exc:
         w.add_metadata("ocu-sim.warnings", {"map": f"arena {tr.arena!r} not loaded: {exc}"})
     for topic, occ in grids:
-        first.append((0, channel(topic, fox["Grid"]), _dumps(_grid_msg(occ))))
-    first.append((0, channel("/tf_static", fox["FrameTransforms"]), _dumps({"transforms": [
-        _tf(0, "map", "odom", 0.0, 0.0, 0.0),
-        _tf(0, "base_link", "laser", float(laser.get("mount_x", -0.15)),
-            float(laser.get("mount_y", 0.0)), 0.0)]})))
+        first.append((0, channel(topic, fox["Grid"]), dumps(grid_message(occ))))
+    first.append((0, channel("/tf_static", fox["FrameTransforms"]),
+                  dumps(static_transforms(laser))))
 
     # -- per sample: frames, poses, state -----------------------------------------------------
     ch_tf = channel("/tf", fox["FrameTransforms"])
@@ -355,49 +405,33 @@ def _write(w: Any, pb: Any, log: TrialLog, *, scans: bool, world: bool) -> None:
         s = log.samples
         cols = list(s)
         for f in pb.frames():
-            ns = _ns(f.t)
+            ns = sim_ns(f.t)
             (x, y, th), (ex, ey, eth) = f.pose, f.estimate
-            yield ns, ch_tf, _dumps({"transforms": [
-                _tf(ns, "odom", "base_link", ex, ey, eth),
-                _tf(ns, "map", "base_link_truth", x, y, th)]})
-            yield ns, ch_pose, _dumps({"timestamp": _stamp(ns), "frame_id": "map",
-                                       "pose": _pose(x, y, th)})
-            yield ns, ch_est, _dumps({"timestamp": _stamp(ns), "frame_id": "map",
-                                      "pose": _pose(ex, ey, eth)})
-            row: dict[str, Any] = {"timestamp": _stamp(ns)}
-            for c in cols:
-                v = s[c][f.index]
-                row[c] = v.item() if hasattr(v, "item") else v
-            yield ns, ch_state, _dumps(_clean(row))
+            yield ns, ch_tf, dumps(frame_transforms(ns, f.pose, f.estimate))
+            yield ns, ch_pose, dumps({"timestamp": stamp(ns), "frame_id": "map",
+                                       "pose": pose_dict(x, y, th)})
+            yield ns, ch_est, dumps({"timestamp": stamp(ns), "frame_id": "map",
+                                      "pose": pose_dict(ex, ey, eth)})
+            yield ns, ch_state, dumps(state_message(ns, {c: s[c][f.index] for c in cols}))
 
     def recorded() -> Iterator[_Msg]:
         if ch_scan is not None:
             for sc in pb.scans:
-                yield _ns(sc.t), ch_scan, _scan_msg(sc)
+                yield sim_ns(sc.t), ch_scan, scan_message(sc)
 
     def plans() -> Iterator[_Msg]:
         if ch_plan is not None:
             for _tick, t, _version, pts in pb.plans:
-                yield _ns(t), ch_plan, _dumps(_plan_msg(_ns(t), pts))
+                yield sim_ns(t), ch_plan, dumps(plan_message(sim_ns(t), pts))
 
     def events() -> Iterator[_Msg]:
         for ev in sorted(log.events, key=lambda e: (float(e["t"]), int(e["seq"]))):
-            ns = _ns(float(ev["t"]))
-            summary = _summary(ev)
-            data = _clean({k: v for k, v in ev.items() if k not in ("seq", "t", "type")})
-            yield ns, ch_ev, _dumps({"timestamp": _stamp(ns), "seq": int(ev["seq"]),
-                                     "t": float(ev["t"]), "type": str(ev["type"]),
-                                     "summary": summary, "data": data})
-            level = 3 if ev["type"] in _WARN_EVENTS else 2  # WARNING / INFO
-            yield ns, ch_log, _dumps({"timestamp": _stamp(ns), "level": level,
-                                      "message": summary, "name": f"ocu-sim/{ev['type']}",
-                                      "file": "", "line": 0})
-            g = ev.get("goal")
-            if ev["type"] == "goal_status" and ev.get("status") == "active" \
-                    and isinstance(g, dict):
-                yield ns, ch_goal, _dumps({"timestamp": _stamp(ns), "frame_id": "map",
-                                           "pose": _pose(float(g["x"]), float(g["y"]),
-                                                         float(g.get("theta") or 0.0))})
+            ns = sim_ns(float(ev["t"]))
+            yield ns, ch_ev, dumps(event_message(ev))
+            yield ns, ch_log, dumps(log_message(ev))
+            goal = goal_message(ev)
+            if goal is not None:
+                yield ns, ch_goal, dumps(goal)
 
     # Written in log-time order (Foxglove then reads chunks without overlap).
     seq: dict[int, int] = {}
