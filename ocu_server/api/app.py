@@ -53,9 +53,18 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
         if settings.default_session:
             await app.state.manager.create(settings.arena, settings.mode, settings.switcher,
                                            settings.seed, session_id=settings.default_session)
+        app.state.foxglove = None
+        if settings.foxglove_port is not None:  # the optional live Foxglove view
+            from ocu_server.api.foxglove_live import start_foxglove_live
+
+            app.state.foxglove = start_foxglove_live(
+                app.state.manager, settings.host, settings.foxglove_port,
+                settings.foxglove_session, settings.scan_beams)
         try:
             yield
         finally:
+            if app.state.foxglove is not None:
+                await app.state.foxglove.stop()
             if camera_installed:
                 from ocu_server.api.camera import close_camera
 

@@ -99,6 +99,11 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-port", type=int, default=0, metavar="PORT",
                         help="first port of the robot-camera views (one per watched session; "
                              "default: any free port). Publish these from a container.")
+    parser.add_argument("--foxglove-port", type=int, default=None, metavar="PORT",
+                        help="also publish the newest session live to Foxglove on this "
+                             "WebSocket port (needs foxglove-sdk; 0: any free port)")
+    parser.add_argument("--foxglove-session", default=None, metavar="ID",
+                        help="with --foxglove-port: show this session instead of the newest")
     parser.add_argument("--db", default=None,
                         help="experiment database (SQLite; default under the user data dir)")
     parser.add_argument("--token", dest="experimenter_token", default=None,
@@ -124,6 +129,9 @@ def _experiment_args(args: argparse.Namespace) -> dict[str, Any]:
         out["db"] = Path(args.db)
     if getattr(args, "experimenter_token", None):
         out["experimenter_token"] = args.experimenter_token
+    if getattr(args, "foxglove_port", None) is not None:
+        out["foxglove_port"] = args.foxglove_port
+        out["foxglove_session"] = args.foxglove_session
     return out
 
 

@@ -56,6 +56,11 @@ class ServerSettings(BaseModel):
     open_browser: bool = False
     camera: bool = True  # the robot-camera view (``api/camera.py``, needs the optional viser)
     camera_port: int = Field(0, ge=0, le=65535)  # 0: any free port; else first of fixed ports
+    # Live Foxglove view (``api/foxglove_live.py``, needs the optional foxglove-sdk): the port of
+    # its Foxglove WebSocket (None: off; 0: any free port) and the session it shows (None: the
+    # newest).
+    foxglove_port: int | None = Field(None, ge=0, le=65535)
+    foxglove_session: str | None = None
     log_level: str = "info"
     # Experiments (``api/experimenter.py``): the SQLite file (None: the user's data directory)
     # and the console's bearer token (None: ``$OCU_SIM_TOKEN``, else a random one at start-up).
