@@ -245,3 +245,25 @@ def test_study_recording_block_is_validated() -> None:
     with pytest.raises(StudyError, match="recording"):
         parse_study({"name": "r", "conditions": [{"name": "HI", "mode": "hi"}],
                      "recording": {"scan": False}})
+
+
+def test_version_1_database_gains_the_scan_tables(tmp_path: Path) -> None:
+    """A database written before scans were recorded opens, migrates, and its trials export."""
+    import sqlite3
+
+    from ocu_server.experiment.store import MIGRATIONS
+
+    db = tmp_path / "old.sqlite3"
+    conn = sqlite3.connect(db)
+    conn.executescript(MIGRATIONS[0] + "; PRAGMA user_version = 1;")
+    conn.close()
+    s = Store(db)
+    assert s.schema_version == len(MIGRATIONS) >= 2
+    s.create_study(parse_study({"name": "r", "training": None,
+                                "conditions": [{"name": "HI", "mode": "hi"}]}))
+    s.register_participant("r", "P1")
+    tr = s.next_trial("r", "P1")
+    assert tr is not None
+    s.start_trial(tr.id, seed=1)
+    assert s.load_scans(tr.id) == [] and s.load_plans(tr.id) == []
+    assert s.counts(tr.id)["scans"] == 0

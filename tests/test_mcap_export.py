@@ -128,6 +128,10 @@ def test_channels_hold_the_trial(exported: dict[str, Any]) -> None:
     # sim time from 0 to the trial's end (ns)
     times = [m.log_time for rows in msgs.values() for _, _, m in rows]
     assert min(times) == 0 and max(times) == round(float(log.samples["t"][-1]) * 1e9)
+    with exported["path"].open("rb") as fh:  # written in log-time order (chunks do not overlap)
+        in_file = [m.log_time for _, _, m in mcap_reader.make_reader(fh).iter_messages(
+            log_time_order=False)]
+    assert in_file == sorted(in_file)
     state = [json.loads(m.data) for _, _, m in msgs["/ocu/state"]]
     assert list(state[0]) == ["timestamp", *SAMPLE_COLUMNS]
     assert [s["tick"] for s in state] == log.samples["tick"].tolist()
