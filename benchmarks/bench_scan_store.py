@@ -3,11 +3,13 @@
 Runs the same simulated trial (sim_maze, MI, the delegating operator, ``SIM_S`` simulated
 seconds) once per recording setting and prints, per setting, the scan/plan blob bytes and the
 database growth (after a WAL checkpoint, so pages and indexes count) per trial-minute, and the
-median ``record()`` time. ``python benchmarks/bench_scan_store.py [SIM_S]`` (default 60).
+median ``record()`` time, and the size of the trial's MCAP export and its export time.
+``python benchmarks/bench_scan_store.py [SIM_S]`` (default 60).
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 import sys
 import tempfile
@@ -15,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.session import prepare_trial
 from ocu_server.experiment.store import Store
 from ocu_server.experiment.study import parse_study
@@ -61,7 +64,17 @@ def run(sim_s: float, recording: dict[str, Any], d: Path, i: int) -> dict[str, f
     minutes = (done.sim_time_s or sim_s) / 60.0
     blobs = store.blob_bytes(tr.id)
     counts = store.counts(tr.id)
-    out = {"minutes": minutes, "scans": counts["scans"], "plans": counts["plans"],
+    mcap_s = mcap_b = math.nan
+    try:
+        from ocu_server.experiment.mcap_export import export_trial_mcap
+
+        a = time.perf_counter()
+        mcap_b = export_trial_mcap(store, tr.id, d / f"t{i}.mcap").stat().st_size / minutes
+        mcap_s = (time.perf_counter() - a) / minutes
+    except StudyError:  # no mcap package
+        pass
+    out = {"minutes": minutes, "mcap_bytes": mcap_b, "mcap_s": mcap_s,
+           "scans": counts["scans"], "plans": counts["plans"],
            "scan_blob": blobs["scans"] / minutes, "plan_blob": blobs["plans"] / minutes,
            "db": (_db_bytes(store, path) - before) / minutes,
            "record_us": statistics.median(cost) * 1e6}
@@ -82,7 +95,8 @@ def main(sim_s: float = 60.0) -> None:
                   f"scan blobs {r['scan_blob'] / 1e3:7.1f} kB, plan blobs "
                   f"{r['plan_blob'] / 1e3:6.1f} kB, database +{r['db'] / 1e3:7.1f} kB "
                   f"({(r['db'] - base) / 1e3:+7.1f} kB vs off); median record() "
-                  f"{r['record_us']:.1f} us")
+                  f"{r['record_us']:.1f} us; MCAP {r['mcap_bytes'] / 1e3:.0f} kB, exported in "
+                  f"{r['mcap_s']:.2f} s")
 
 
 if __name__ == "__main__":

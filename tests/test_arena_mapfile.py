@@ -213,6 +213,9 @@ def test_scale_rounding_nav2(tmp_path: Path) -> None:
     ros1 = load_map_yaml(write_yaml(tmp_path, "map.png", extra="mode: scale\n"))
     p128 = 1.0 - 128 / 255.0
     assert ros1.data[0, 1] == int(1 + 98 * (p128 - 0.196) / (0.65 - 0.196)) != m.data[0, 1]
+    # ROS 1 with alpha: only a fully transparent mid-grey is unknown; thresholds come first, so
+    # a transparent dark pixel is still occupied (Nav2: anything not opaque is unknown)
+    assert ros1.data[0, 4] == ros1.data[0, 1] and ros1.data[0, 5] == 100
 
 
 def test_rgb_scale_nav2_is_opaque(tmp_path: Path) -> None:
