@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ocu_server.experiment.batch import ProgressBar, run_batch
+from ocu_server.experiment.batch import BatchProgress, run_batch
 from ocu_server.experiment.study import parse_study
 
 FULL = 16
@@ -33,7 +33,7 @@ def main() -> None:
                        {"name": "RI", "mode": "ri", "switcher": "none"}],
         "training": None, "trial_time_limit_s": args.time_limit})
     with tempfile.TemporaryDirectory() as tmp:
-        bar = ProgressBar(args.participants * 3, "bench")
+        bar = BatchProgress(args.participants * 3, args.participants, "bench")
         cpu0 = time.process_time()
         res = run_batch(Path(tmp) / "bench.sqlite3", study, args.participants,
                         seed=args.seed, workers=args.workers, progress=bar)

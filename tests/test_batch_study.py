@@ -95,18 +95,9 @@ def _boom(x: int) -> int:
     raise RuntimeError(f"boom {x}")
 
 
-def test_serial_executor_and_progress_bar() -> None:
-    import io
-
+def test_serial_executor() -> None:
     ex = SerialExecutor()
     assert ex.submit(pow, 2, 10).result() == 1024
     with pytest.raises(RuntimeError, match="boom 3"):
         ex.submit(_boom, 3).result()
     assert list(ex.map(abs, [-1, 2, -3])) == [1, 2, 3]
-    from ocu_server.experiment.batch import ProgressBar
-
-    buf = io.StringIO()
-    bar = ProgressBar(4, "t", stream=buf, width=8)
-    bar.update(2, "note")
-    bar.close()
-    assert buf.getvalue().startswith("\rt [####....] 2/4") and "note" in buf.getvalue()

@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from ocu_server.experiment.cli import StudyCliError, handle_user_errors
+from ocu_server.experiment.executor import add_executor_arguments
 
 __all__ = ["add_analysis_commands"]
 
@@ -30,7 +31,8 @@ def _db_path(args: argparse.Namespace) -> Path:
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
-    from ocu_server.experiment.batch import ProgressBar, run_batch
+    from ocu_server.experiment.batch import BatchProgress, run_batch
+    from ocu_server.experiment.executor import executor_from_args
     from ocu_server.experiment.study import load_study
     from ocu_server.trial.runner import OPERATOR_KINDS
 
@@ -42,14 +44,16 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         raise StudyCliError(f"unknown operator {args.operator!r}; choose one of "
                             f"{', '.join(OPERATOR_KINDS)}")
     definition = load_study(args.study)
-    bar = None if args.no_progress else ProgressBar(args.participants, "batch")
+    ex = executor_from_args(args)
+    bar = None if args.no_progress else BatchProgress(0, args.participants, "batch")
     try:
         res = run_batch(_db_path(args), definition, args.participants, seed=args.seed,
-                        workers=args.workers, operator=args.operator, prefix=args.prefix,
+                        executor=ex, operator=args.operator, prefix=args.prefix,
                         progress=bar)
     finally:
         if bar is not None:
             bar.close()
+        ex.close()
     rate = res.trials / max(res.wall_s, 1e-9) * 60.0
     print(f"study {res.study}: {len(res.participants)} participant(s), {res.trials} trial(s) "
           f"in {res.wall_s:.1f} s wall ({rate:.1f} trials/min), {res.cpu_s:.1f} s CPU, "
@@ -84,7 +88,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from ocu_server.experiment.executor import default_executor
+    from ocu_server.experiment.executor import executor_from_args
     from ocu_server.experiment.fit import fit_study, parse_grid, write_heatmap
     from ocu_server.experiment.store import Store
 
@@ -95,7 +99,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     grid = parse_grid(args.grid)
     if len(grid) > 2:
         raise StudyCliError("--grid takes one or two parameters (a heat map is 2-D)")
-    ex = default_executor(args.workers)
+    ex = executor_from_args(args)
     try:
         with Store(_db_path(args)) as store:
             res = fit_study(store, args.study, grid, args.window, args.penalty,
@@ -124,7 +128,10 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
                    help="study seed (trials and population draws; default: the file's)")
     b.add_argument("--operator", default="human", help="simulated operator model")
     b.add_argument("--prefix", default="SIM", help="participant code prefix")
-    b.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    b.add_argument("--no-progress", action="store_true",
+                   help="no progress on stderr (default: a bar on a terminal, else a line per "
+                        "finished participant)")
+    add_executor_arguments(b)
     _db_arg(b)
     b.set_defaults(func=handle_user_errors(_cmd_batch))
     a = sub.add_parser("analyze", help="statistics, tables, plots and an HTML report")
@@ -145,6 +152,7 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
                    help="cost of a prediction outside every window (s)")
     f.add_argument("--switcher", choices=["fuzzy", "threshold"], default="fuzzy")
     f.add_argument("--workers", type=int, default=1, metavar="W")
+    add_executor_arguments(f)
     f.add_argument("--out", default=None, metavar="FILE.png", help="default: fit_<STUDY>.png")
     f.add_argument("--json", action="store_true")
     _db_arg(f)

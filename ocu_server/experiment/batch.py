@@ -2,60 +2,78 @@
 
 :func:`run_batch` (``ocu-sim batch``) creates or opens the study in the store, registers the
 simulated participants ``SIM01..SIMnn`` (participant ``i`` is the population draw
-``PopulationModel.sample(participant_seed(seed, i))``), and hands one job per participant to an
-:class:`~ocu_server.experiment.executor.Executor`. A job runs that participant's trials in
+``PopulationModel.sample(participant_seed(seed, i))``) and runs each participant's trials in
 their counterbalanced order (training attempts, baseline, conditions, exactly as
-:meth:`Store.next_trial` plans them) as fast as the CPU allows.
+:meth:`Store.next_trial` plans them) on an :class:`~ocu_server.experiment.executor.Executor`
+(local processes or a Ray cluster), as fast as the CPU allows.
 
-SQLite writes — each worker writes its own trials. A participant's trials must run in order
-(a failed training attempt plans the next one), so the job needs the store between trials
-anyway. The recorder buffers the whole trial in memory and commits the log in ONE transaction
-at the end (``commit_every_s`` = infinity), so a trial is written completely or not at all:
-start (1 transaction), log (1), finish (1), TLX (1). WAL mode lets the parent read progress
-while at most ``workers`` processes write a few large transactions each (SQLite's busy
-timeout serialises them). A killed worker leaves its trial ``running``; the next open of the
-store marks it ``incomplete`` and :func:`run_batch` retries it (resumable).
+The driver writes, the workers compute. Only the process that calls :func:`run_batch` opens
+the study database. A task (:class:`TrialTask`) is one trial: its seed, configuration, the
+loaded arena itself (so a worker on another machine needs no arena files and no
+``OCU_SIM_ARENAS``), the participant's operator parameters. The worker
+(:func:`run_trial_task`) runs it with a store-less :class:`TrialRecorder` and returns the
+whole log, the placements and the simulated TLX (:class:`TrialOutcome`); the driver then
+writes the trial (start, log, finish, TLX) and submits the participant's next trial — a
+failed training attempt plans another one, so a participant's trials run one after another
+while different participants run in parallel. Nothing is written for a trial until its log is
+back, so a task whose worker dies is simply run again by the executor (same seed, same
+result) and a killed *driver* leaves at most one half-written trial ``running``, which the
+next open of the store marks ``incomplete`` and the next :func:`run_batch` retries.
 
 Determinism: each trial's seed comes from the study seed and the trial's place in the plan
 (:func:`~ocu_server.experiment.session.trial_seed`), each operator's stream from that seed, and
-participants are registered by the parent in index order, so the metrics do not depend on the
-number of workers or on scheduling (only trial ids of retried attempts may differ).
+participants are registered by the driver in index order, so the stored samples, events,
+answers and questionnaires do not depend on the executor, the number of workers or on
+scheduling (only the row ids of attempts planned during the run may differ).
 """
 
 from __future__ import annotations
 
-import math
+import os
 import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
-from ocu_server.arena import Arena
+from ocu_server.arena import Arena, ArenaError, load_arena
 from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.executor import Executor, default_executor
-from ocu_server.experiment.session import prepare_trial
+from ocu_server.experiment.recorder import LogRows, TrialRecorder
+from ocu_server.experiment.session import (
+    build_trial,
+    drain_pending,
+    trial_config_for,
+    trial_done,
+    trial_end_reason,
+    trial_seed,
+)
 from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
 from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import StudyDefinition
 from ocu_server.operators.base import Operator
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.population import PopulationModel, participant_seed
+from ocu_server.tasks.floor_plan import placements_of
+from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.types import Event
 
-__all__ = ["BatchResult", "ParticipantResult", "ProgressBar", "run_batch", "run_participant"]
+__all__ = ["CRASH_HOOK_ENV", "BatchProgress", "BatchResult", "ParticipantResult", "TrialOutcome",
+           "TrialTask", "run_batch", "run_trial_task"]
 
-_NO_COMMIT = math.inf
-"""Recorder commit period: the whole trial log is committed once, at the end."""
+CRASH_HOOK_ENV = "OCU_SIM_TEST_CRASH_ONCE"
+"""Test hook: ``"<study>/<participant>/<order_index>=<marker file>"`` makes the worker that
+starts that trial while the marker file does not exist create it and die (``os._exit``), so
+tests can kill a worker mid-batch deterministically. Unset in normal use."""
 
 
 @dataclass(frozen=True)
 class ParticipantResult:
-    """What one participant job did: trials run (ids, in order), sim and CPU time (s)."""
+    """What one participant's trials did: trial ids (in order), sim and CPU time (s)."""
 
     code: str
     trial_ids: list[int]
@@ -78,7 +96,7 @@ class BatchResult:
 
     @property
     def cpu_s(self) -> float:
-        """CPU time of the participant jobs (s, summed over workers)."""
+        """CPU time of the trial tasks (s, summed over workers)."""
         return sum(p.cpu_s for p in self.participants)
 
     @property
@@ -86,36 +104,99 @@ class BatchResult:
         return sum(p.sim_time_s for p in self.participants)
 
 
-class ProgressBar:
-    """A plain one-line progress bar on a text stream (``\\r`` updates; tqdm is not needed)."""
+@dataclass(frozen=True)
+class TrialTask:
+    """Everything a worker needs to run one study trial (picklable; see the module docstring).
+    ``key`` = ``"<study>/<participant>/<order_index>"``."""
 
-    def __init__(self, total: int, label: str = "batch", stream: TextIO | None = None,
-                 width: int = 24) -> None:
-        self.total, self.label, self.width = max(total, 1), label, width
+    key: str
+    trial_id: int
+    kind: str
+    seed: int
+    config: TrialConfig
+    arena: Arena
+    baseline_task: str | None
+    operator: str
+    params_json: str
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """A finished trial as a worker returns it: its log rows, end, placements (the victims and
+    hazards it ran with), simulated TLX answer and the worker's CPU time (s)."""
+
+    trial_id: int
+    rows: LogRows
+    end_reason: str
+    sim_time_s: float
+    placements: dict[str, Any]
+    tlx: dict[str, Any]
+    cpu_s: float
+
+
+class BatchProgress:
+    """Batch progress on ``stream`` (default stderr): a tqdm bar of trials on a terminal, one
+    line per finished participant otherwise (piped logs get no ``\r`` updates)."""
+
+    def __init__(self, trials: int, participants: int, label: str = "batch",
+                 stream: TextIO | None = None, tty: bool | None = None) -> None:
         self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(self.stream.isatty()) if tty is None else tty
+        self.label, self.participants = label, participants
+        self.trials_done = self.participants_done = 0
+        self.total = trials
         self._t0 = time.monotonic()
+        self._bar: Any = None
+        if self.tty:
+            from tqdm import tqdm
 
-    def update(self, done: int, note: str = "") -> None:
-        frac = min(done / self.total, 1.0)
-        fill = round(frac * self.width)
+            self._bar = tqdm(total=trials, desc=label, unit="trial", file=self.stream,
+                             dynamic_ncols=True, smoothing=0.1)
+            self._bar.set_postfix_str(self._participants())
+
+    def _participants(self) -> str:
+        return f"{self.participants_done}/{self.participants} participants"
+
+    def add_trials(self, n: int) -> None:
+        """More trials than planned (a failed training attempt planned another one)."""
+        self.set_total(self.total + n)
+
+    def set_total(self, trials: int) -> None:
+        self.total = trials
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.refresh()
+
+    def trial_done(self) -> None:
+        self.trials_done += 1
+        if self._bar is not None:
+            self._bar.update(1)
+
+    def participant_done(self, res: ParticipantResult) -> None:
+        self.participants_done += 1
+        if self._bar is not None:
+            self._bar.set_postfix_str(self._participants())
+            return
         el = time.monotonic() - self._t0
-        eta = f"{el / frac - el:4.0f}s" if frac > 0 else "   ?"
-        self.stream.write(f"\r{self.label} [{'#' * fill}{'.' * (self.width - fill)}] "
-                          f"{done}/{self.total} {el:5.0f}s eta {eta} {note}")
+        self.stream.write(f"{self.label}: {res.code} done ({len(res.trial_ids)} trials, "
+                          f"{res.sim_time_s:.0f} s simulated, {res.cpu_s:.1f} s CPU); "
+                          f"{self._participants()}, {self.trials_done}/{self.total} trials, "
+                          f"{el:.0f} s\n")
         self.stream.flush()
 
     def close(self) -> None:
-        self.stream.write("\n")
-        self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
-def _operator_for(kind: str, arena: Arena, record: TrialRecord, params: OperatorParams,
+def _operator_for(kind: str, arena: Arena, trial_kind: str, params: OperatorParams,
                   rng: np.random.Generator) -> Operator:
     from ocu_server.operators.human import HumanOperator
     from ocu_server.operators.waypoints import IdleOperator
     from ocu_server.trial.runner import make_operator
 
-    if record.kind == "baseline":  # the task alone: nothing to drive
+    if trial_kind == "baseline":  # the task alone: nothing to drive
         return TaskAnsweringOperator(IdleOperator(arena), arena, rng)
     if kind == "human":  # answers its own task prompts (attention model)
         return HumanOperator(arena, params, rng)
@@ -124,7 +205,7 @@ def _operator_for(kind: str, arena: Arena, record: TrialRecord, params: Operator
 
 
 def _next_or_retry(store: Store, study: str, code: str) -> TrialRecord | None:
-    """The participant's next planned trial; an ``incomplete`` trial (a killed worker) in an
+    """The participant's next planned trial; an ``incomplete`` trial (a killed run) in an
     undone slot is retried first."""
     nxt = store.next_trial(study, code)
     if nxt is not None:
@@ -142,33 +223,51 @@ def _next_or_retry(store: Store, study: str, code: str) -> TrialRecord | None:
     return None
 
 
-def run_participant(db: str, study: str, code: str, params_json: str,
-                    operator: str = "human") -> ParticipantResult:
-    """One participant job (runs in a worker process): all their remaining trials in order,
-    each written to the store ``db`` by this process (see the module docstring)."""
+def _test_crash_hook(key: str) -> None:
+    spec = os.environ.get(CRASH_HOOK_ENV)
+    if not spec:
+        return
+    want, _, marker = spec.partition("=")
+    if want == key and marker and not os.path.exists(marker):
+        Path(marker).write_text(f"{os.getpid()}\n")
+        os._exit(3)
+
+
+def run_trial_task(task: TrialTask) -> TrialOutcome:
+    """Run one trial (in a worker; touches no database) and return its log."""
     cpu0 = time.process_time()
-    params = OperatorParams.model_validate_json(params_json)
-    ids: list[int] = []
-    sim = 0.0
-    with Store(db) as store:
-        while (tr := _next_or_retry(store, study, code)) is not None:
-            run = prepare_trial(store, tr.id, simulated=True,
-                                recorder_kwargs={"commit_every_s": _NO_COMMIT,
-                                                 "commit_every_wall_s": _NO_COMMIT})
-            seed = int(run.record.seed or 0)
-            rng = np.random.default_rng(np.random.SeedSequence([seed, 0xBA7C]))
-            op_rng, tlx_rng = rng.spawn(2)
-            op = _operator_for(operator, run.trial.arena, run.record, params, op_rng)
-            events: list[Event] = list(run.trial.events)
-            while not run.done:
-                inp = op.act(run.trial.snapshot(), events)
-                events = run.trial.step(inp)
-                run.recorder.record(run.trial.snapshot(), events)
-            done = run.recorder.finish("completed", run.end_reason)
-            store.save_tlx(done.id, simulated_tlx(tlx_rng))
-            ids.append(done.id)
-            sim += float(done.sim_time_s or 0.0)
-    return ParticipantResult(code, ids, sim, time.process_time() - cpu0)
+    _test_crash_hook(task.key)
+    params = OperatorParams.model_validate_json(task.params_json)
+    trial = build_trial(task.arena, task.config, task.seed)
+    baseline = task.kind == "baseline"
+    recorder = TrialRecorder(None, task.trial_id)
+    if baseline:
+        trial.trigger_task(task.baseline_task or "mental_rotation")
+    recorder.add_events(drain_pending(trial))
+    rng = np.random.default_rng(np.random.SeedSequence([task.seed, 0xBA7C]))
+    op_rng, tlx_rng = rng.spawn(2)
+    op = _operator_for(task.operator, trial.arena, task.kind, params, op_rng)
+    events: list[Event] = list(trial.events)
+    while not trial_done(trial, baseline):
+        inp = op.act(trial.snapshot(), events)
+        events = trial.step(inp)
+        recorder.record(trial.snapshot(), events)
+    return TrialOutcome(task.trial_id, recorder.take_rows(), trial_end_reason(trial, baseline),
+                        recorder.last_t, placements_of(trial.arena), simulated_tlx(tlx_rng),
+                        time.process_time() - cpu0)
+
+
+def _write_outcome(store: Store, task: TrialTask, out: TrialOutcome) -> TrialRecord:
+    """The driver's half: the trial's start, log, end and TLX (one transaction each)."""
+    tid = task.trial_id
+    store.start_trial(tid, seed=task.seed, config=task.config.model_dump(mode="json"),
+                      simulated=True, placements=out.placements)
+    r = out.rows
+    store.append_log(tid, r.samples, r.events, r.task_items, r.task_answers)
+    done = store.finish_trial(tid, "completed", reason=out.end_reason,
+                              sim_time_s=out.sim_time_s)
+    store.save_tlx(tid, out.tlx)
+    return done
 
 
 def _open_study(store: Store, definition: StudyDefinition) -> StudyDefinition:
@@ -183,29 +282,22 @@ def _open_study(store: Store, definition: StudyDefinition) -> StudyDefinition:
     return existing
 
 
-def _finished(store: Store, study: str) -> int:
-    row = store.conn.execute(
-        "SELECT COUNT(*) FROM trials t JOIN studies s ON s.id = t.study_id "
-        "WHERE s.name = ? AND t.status IN ('completed', 'aborted')", (study,)).fetchone()
-    return int(row[0])
-
-
 def run_batch(db: str | Path, definition: StudyDefinition, participants: int, *,
               seed: int | None = None, executor: Executor | None = None, workers: int = 1,
               population: PopulationModel | None = None, operator: str = "human",
-              prefix: str = "SIM", progress: ProgressBar | None = None,
-              on_done: Callable[[ParticipantResult], None] | None = None,
-              poll_s: float = 0.5) -> BatchResult:
+              prefix: str = "SIM", progress: BatchProgress | None = None,
+              on_done: Callable[[ParticipantResult], None] | None = None) -> BatchResult:
     """Run ``participants`` simulated participants of ``definition`` into the store ``db``.
 
     ``seed`` (None = the definition's) becomes the study seed: it seeds the trials and the
     population draws. ``executor`` None = :func:`default_executor` ``(workers)``. Participants
-    already registered (same code) continue where they stopped. Returns when all are done.
+    already registered (same code) continue where they stopped. ``progress``: its ``total``
+    gets the number of planned trials. Returns when all are done.
     """
     if participants < 1:
         raise StudyError("bad_batch", f"--participants must be >= 1, got {participants}")
     if str(db) == ":memory:":
-        raise StudyError("bad_batch", "a batch needs a database file (workers share it)")
+        raise StudyError("bad_batch", "a batch needs a database file")
     if seed is not None:
         definition = definition.model_copy(update={"seed": int(seed)})
     pop = population or PopulationModel()
@@ -220,31 +312,71 @@ def run_batch(db: str | Path, definition: StudyDefinition, participants: int, *,
             if code not in have:
                 have[code] = store.register_participant(d.name, code)
             codes.append(code)
-        jobs = [(code, pop.sample(participant_seed(d.seed, have[code].index)).model_dump_json())
-                for code in codes]
-        total = sum(1 for code in codes for t in store.list_trials(d.name, code)
-                    if t.status == "planned")
-        n0 = _finished(store, d.name)
+        params = {code: pop.sample(participant_seed(d.seed, have[code].index)).model_dump_json()
+                  for code in codes}
+        arenas: dict[str, Arena] = {}
+
+        def task_for(tr: TrialRecord) -> TrialTask:
+            if tr.arena not in arenas:
+                try:
+                    arenas[tr.arena] = load_arena(tr.arena)
+                except ArenaError as exc:
+                    raise StudyError("bad_study", f"trial {tr.id}: {exc}") from exc
+            index = have[tr.participant].index
+            return TrialTask(f"{d.name}/{tr.participant}/{tr.order_index}", tr.id, tr.kind,
+                             trial_seed(d, index, tr.order_index, tr.attempt),
+                             trial_config_for(d, tr), arenas[tr.arena],
+                             d.baseline.task if d.baseline is not None else None, operator,
+                             params[tr.participant])
+
+        planned = sum(1 for code in codes for t in store.list_trials(d.name, code)
+                      if t.status == "planned")
+        if progress is not None:
+            progress.set_total(planned)
         own = executor is None
         ex = default_executor(workers) if executor is None else executor
         result = BatchResult(d.name, db_path)
-        try:
-            futures = [ex.submit(run_participant, str(db_path), d.name, code, pj, operator)
-                       for code, pj in jobs]
-            pending: set[Future[ParticipantResult]] = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=poll_s, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    res = fut.result()
-                    result.participants.append(res)
-                    if on_done is not None:
-                        on_done(res)
+        done_ids: dict[str, list[int]] = {c: [] for c in codes}
+        sim = dict.fromkeys(codes, 0.0)
+        cpu = dict.fromkeys(codes, 0.0)
+        running: dict[Future[TrialOutcome], TrialTask] = {}
+
+        def next_of(code: str) -> None:
+            tr = _next_or_retry(store, d.name, code)
+            if tr is None:
+                res = ParticipantResult(code, done_ids[code], sim[code], cpu[code])
+                result.participants.append(res)
                 if progress is not None:
-                    n = _finished(store, d.name) - n0
-                    progress.total = max(progress.total, total, n)
-                    progress.update(n, f"{len(futures) - len(pending)}/{len(futures)} "
-                                       "participants")
+                    progress.participant_done(res)
+                if on_done is not None:
+                    on_done(res)
+                return
+            task = task_for(tr)
+            running[ex.submit(run_trial_task, task)] = task
+
+        try:
+            for code in codes:
+                next_of(code)
+            while running:
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    task = running.pop(fut)
+                    out = fut.result()
+                    rec = _write_outcome(store, task, out)
+                    code = rec.participant
+                    done_ids[code].append(rec.id)
+                    sim[code] += out.sim_time_s
+                    cpu[code] += out.cpu_s
+                    if progress is not None:
+                        progress.trial_done()
+                        if rec.kind == "training" and not rec.passed:
+                            nxt = store.next_trial(d.name, code)
+                            if nxt is not None and nxt.order_index == rec.order_index:
+                                progress.add_trials(1)
+                    next_of(code)
         finally:
+            for fut in running:
+                fut.cancel()
             if own:
                 ex.close()
         result.participants.sort(key=lambda p: p.code)

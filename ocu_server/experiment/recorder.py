@@ -9,19 +9,34 @@ Whoever runs the trial (server session or headless batch) calls, per tick::
     recorder.record(trial.snapshot(), events)
 
 and at the end ``recorder.finish("completed" | "aborted", reason)``.
+
+With ``store=None`` (a batch worker, which never opens the study database) nothing is
+committed: the whole log stays buffered and :meth:`TrialRecorder.take_rows` hands it over as
+:class:`LogRows`, which the driver process writes with ``Store.append_log``.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from ocu_server.experiment.store import Store, TrialRecord, to_json
 from ocu_server.tasks.mental_rotation import card_truth
 from ocu_server.trial.types import Event, TrialState
 
-__all__ = ["TrialRecorder", "sample_row"]
+__all__ = ["LogRows", "TrialRecorder", "sample_row"]
+
+
+@dataclass(frozen=True)
+class LogRows:
+    """A buffered trial log in the row formats of ``Store.append_log`` (picklable)."""
+
+    samples: list[tuple[Any, ...]]
+    events: list[tuple[int, float, str, str]]
+    task_items: list[tuple[Any, ...]]
+    task_answers: list[tuple[Any, ...]]
 
 
 def sample_row(state: TrialState) -> tuple[Any, ...]:
@@ -38,13 +53,15 @@ def sample_row(state: TrialState) -> tuple[Any, ...]:
 class TrialRecorder:
     """Buffers and commits one running trial's log. Not thread-safe: call from one thread."""
 
-    def __init__(self, store: Store, trial_id: int, *, commit_every_s: float = 1.0,
+    def __init__(self, store: Store | None, trial_id: int, *, commit_every_s: float = 1.0,
                  commit_every_wall_s: float = 1.0, sample_every: int = 1,
                  wall_clock: Callable[[], float] = time.monotonic) -> None:
-        tr = store.get_trial(trial_id)
-        if tr.status != "running":
-            from ocu_server.experiment.errors import StudyError
-            raise StudyError("bad_status", f"trial {trial_id} is {tr.status}; start it first")
+        if store is not None:
+            tr = store.get_trial(trial_id)
+            if tr.status != "running":
+                from ocu_server.experiment.errors import StudyError
+                raise StudyError("bad_status",
+                                 f"trial {trial_id} is {tr.status}; start it first")
         self.store = store
         self.trial_id = trial_id
         self.commit_every_s = commit_every_s
@@ -132,6 +149,8 @@ class TrialRecorder:
 
     # -- committing -------------------------------------------------------------------------
     def maybe_flush(self) -> bool:
+        if self.store is None:  # buffered: the caller takes the rows at the end
+            return False
         due_sim = self._last_t - self._last_commit_t >= self.commit_every_s - 1e-9
         due_wall = self._clock() - self._last_commit_wall >= self.commit_every_wall_s
         if due_sim or due_wall:
@@ -140,7 +159,9 @@ class TrialRecorder:
         return False
 
     def flush(self) -> None:
-        """Commit everything buffered (one transaction)."""
+        """Commit everything buffered (one transaction); no-op without a store."""
+        if self.store is None:
+            return
         if self._samples or self._events or self._items or self._answers:
             self.store.append_log(self.trial_id, self._samples, self._events, self._items,
                                   self._answers)
@@ -151,9 +172,22 @@ class TrialRecorder:
         self._last_commit_t = self._last_t
         self._last_commit_wall = self._clock()
 
+    def take_rows(self) -> LogRows:
+        """Hand over (and forget) everything buffered since the last commit."""
+        rows = LogRows(self._samples, self._events, self._items, self._answers)
+        self._samples, self._events, self._items, self._answers = [], [], [], []
+        return rows
+
+    @property
+    def last_t(self) -> float:
+        """Simulated time (s) of the last recorded tick."""
+        return self._last_t
+
     def finish(self, status: Literal["completed", "aborted"] = "completed",
                reason: str | None = None) -> TrialRecord:
         """Flush and end the trial in the store."""
+        if self.store is None:
+            raise ValueError("a recorder without a store has nothing to finish; take_rows()")
         self.flush()
         self.closed = True
         return self.store.finish_trial(self.trial_id, status, reason=reason,

@@ -33,8 +33,8 @@ from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.trial import Trial
 from ocu_server.trial.types import Event
 
-__all__ = ["PreparedTrial", "drain_pending", "prepare_trial", "run_headless", "trial_config_for",
-           "trial_seed"]
+__all__ = ["PreparedTrial", "build_trial", "drain_pending", "prepare_trial", "run_headless",
+           "trial_config_for", "trial_done", "trial_end_reason", "trial_seed"]
 
 
 def trial_seed(study: StudyDefinition, participant_index: int, order_index: int,
@@ -68,17 +68,39 @@ class PreparedTrial:
 
     @property
     def end_reason(self) -> str:
-        if self.is_baseline:
-            return "baseline task done"
-        return "route completed" if self.trial.completed else "time limit"
+        return trial_end_reason(self.trial, self.is_baseline)
 
     @property
     def done(self) -> bool:
         """Route completed / time limit (a baseline: its task closed)."""
-        if self.is_baseline:
-            return (self.trial.tasks.current is None and bool(self.trial.tasks.history)) \
-                or self.trial.ended
-        return self.trial.ended
+        return trial_done(self.trial, self.is_baseline)
+
+
+def trial_end_reason(trial: Trial, is_baseline: bool) -> str:
+    """The ``end_reason`` a finished study trial is stored with."""
+    if is_baseline:
+        return "baseline task done"
+    return "route completed" if trial.completed else "time limit"
+
+
+def trial_done(trial: Trial, is_baseline: bool) -> bool:
+    """Route completed / time limit (a baseline: its task closed)."""
+    if is_baseline:
+        return (trial.tasks.current is None and bool(trial.tasks.history)) or trial.ended
+    return trial.ended
+
+
+def build_trial(arena: Arena, config: TrialConfig, seed: int, *,
+                randomise: bool = True) -> Trial:
+    """The Trial of a study trial: victims/hazards placed at random from ``seed`` (unless
+    ``randomise`` is False), task content attached. Shared by :func:`prepare_trial` (server,
+    headless runs) and the batch workers, so both build bit-identical trials."""
+    if randomise:
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x91AC,)))
+        arena = randomise_placements(arena, rng)
+    trial = Trial(arena, config, seed=seed)
+    attach_task_content(trial)
+    return trial
 
 
 def prepare_trial(store: Store, trial_id: int, *, simulated: bool, seed: int | None = None,
@@ -99,16 +121,12 @@ def prepare_trial(store: Store, trial_id: int, *, simulated: bool, seed: int | N
         arena: Arena = load_arena(tr.arena)
     except ArenaError as exc:
         raise StudyError("bad_study", f"trial {trial_id}: {exc}") from exc
-    if randomise:
-        rng = np.random.default_rng(np.random.SeedSequence(s, spawn_key=(0x91AC,)))
-        arena = randomise_placements(arena, rng)
     config = trial_config_for(study, tr)
     if config_override:
         config = config.model_copy(update=config_override)
-    trial = Trial(arena, config, seed=s)
-    attach_task_content(trial)
+    trial = build_trial(arena, config, s, randomise=randomise)
     record = store.start_trial(trial_id, seed=s, config=config.model_dump(mode="json"),
-                               simulated=simulated, placements=placements_of(arena),
+                               simulated=simulated, placements=placements_of(trial.arena),
                                force=force)
     recorder = TrialRecorder(store, trial_id, **(recorder_kwargs or {}))
     if record.kind == "baseline":

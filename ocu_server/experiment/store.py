@@ -8,7 +8,12 @@ operation raises :class:`StudyError` before anything is written.
 
 Crash safety: WAL with ``synchronous=NORMAL`` keeps every committed transaction through a
 process kill. A trial found ``running`` on open whose owner process is gone is marked
-``incomplete`` (never dropped); its log up to the last commit is kept.
+``incomplete`` (never dropped); its log up to the last commit is kept. Whether the owner is
+gone can only be known on the owner's own host: a running trial of ANOTHER host is never
+marked automatically (a quiet heartbeat does not mean a dead process — a paused trial, a long
+transaction, clock skew); it is listed in :attr:`Store.foreign_running` and can be ended
+explicitly with :meth:`Store.recover_trial`. (Batch workers never own trials: only the
+driver process writes, see ``experiment.batch``.)
 
 Times: ``t`` columns are simulated seconds from trial start; ``*_at`` columns are wall-clock
 UTC ISO-8601 strings (bookkeeping only).
@@ -54,8 +59,6 @@ __all__ = [
 DB_FILENAME = "ocu-sim.sqlite3"
 TRIAL_STATUSES = ("planned", "running", "completed", "aborted", "incomplete")
 TrialStatus = Literal["planned", "running", "completed", "aborted", "incomplete"]
-STALE_HEARTBEAT_S = 30.0
-"""A running trial owned by another host is considered dead after this long without a commit."""
 
 SAMPLE_COLUMNS: tuple[str, ...] = (
     "tick", "t", "x", "y", "theta", "est_x", "est_y", "est_theta", "cmd_v", "cmd_w",
@@ -307,8 +310,9 @@ class Store:
     ``check_same_thread=False`` and serialise the calls yourself (e.g. under the tick lock).
 
     ``path``: file path, None = :func:`default_db_path`, ``":memory:"`` for tests.
-    On open, migrations are applied and orphaned ``running`` trials become ``incomplete``
-    (their ids are in :attr:`recovered`).
+    On open, migrations are applied and orphaned ``running`` trials of this host become
+    ``incomplete`` (their ids are in :attr:`recovered`); running trials owned by other hosts
+    are left alone (ids in :attr:`foreign_running`).
     """
 
     def __init__(self, path: str | Path | None = None, *, recover: bool = True,
@@ -327,6 +331,7 @@ class Store:
             self._migrate()
         except sqlite3.DatabaseError as exc:
             raise StudyError("db", f"{p}: cannot open the database: {exc}") from exc
+        self.foreign_running: list[int] = []
         self.recovered: list[int] = self.recover_running() if recover else []
 
     # -- plumbing -----------------------------------------------------------------------------
@@ -370,13 +375,16 @@ class Store:
         return str(self.conn.execute("PRAGMA integrity_check").fetchone()[0])
 
     def recover_running(self, force: bool = False) -> list[int]:
-        """Mark ``running`` trials whose owner process is gone (or all, with ``force``) as
-        ``incomplete``; returns their ids."""
+        """Mark ``running`` trials of this host whose owner process is gone (or all trials,
+        of any host, with ``force``) as ``incomplete``; returns their ids. Running trials of
+        other hosts are kept (see the module docstring) and listed in
+        :attr:`foreign_running`."""
         rows = self.conn.execute(
-            "SELECT id, owner, heartbeat_at FROM trials WHERE status = 'running'").fetchall()
+            "SELECT id, owner FROM trials WHERE status = 'running'").fetchall()
         host = socket.gethostname()
         dead: list[int] = []
-        for tid, owner, beat in rows:
+        foreign: list[int] = []
+        for tid, owner in rows:
             pid_s, _, rest = str(owner or "0@").partition("@")
             own_host, _, token = rest.partition("#")
             pid = int(pid_s) if pid_s.isdigit() else 0
@@ -386,10 +394,12 @@ class Store:
                 gone = token != _PROCESS_TOKEN  # our pid, but an earlier process's trial
             elif own_host == host:
                 gone = not _pid_alive(pid)
-            else:
-                gone = beat is None or time.time() - float(beat) > STALE_HEARTBEAT_S
+            else:  # another host: its process may well be running; never guess
+                gone = False
+                foreign.append(int(tid))
             if gone:
                 dead.append(int(tid))
+        self.foreign_running = foreign
         if dead:
             with self.transaction() as c:
                 c.executemany(
@@ -398,6 +408,20 @@ class Store:
                     "opened') WHERE id = ? AND status = 'running'",
                     [(_now(), tid) for tid in dead])
         return dead
+
+    def recover_trial(self, trial_id: int,
+                      reason: str = "interrupted: marked incomplete by hand") -> TrialRecord:
+        """Mark one ``running`` trial ``incomplete`` (e.g. a trial of another host known to be
+        dead); its log so far is kept and it can be retried."""
+        tr = self.get_trial(trial_id)
+        if tr.status != "running":
+            raise StudyError("bad_status", f"trial {trial_id} is {tr.status}, not running")
+        with self.transaction() as c:
+            c.execute("UPDATE trials SET status = 'incomplete', ended_at = ?, end_reason = ? "
+                      "WHERE id = ? AND status = 'running'", (_now(), reason, trial_id))
+        if trial_id in self.foreign_running:
+            self.foreign_running.remove(trial_id)
+        return self.get_trial(trial_id)
 
     # -- studies ------------------------------------------------------------------------------
     def create_study(self, definition: StudyDefinition) -> StudyRecord:
