@@ -4,6 +4,11 @@ CPU time, mean CPU per trial and the simulated-to-wall factor. ``--participants`
 smaller study and extrapolates linearly to 16 participants (said so in the output).
 
     .venv/bin/python benchmarks/bench_batch.py [--participants N] [--workers W]
+        [--executor process|ray] [--address ADDR] [--db KEEP.sqlite3]
+
+``--db`` keeps the study database (e.g. for ``benchmarks/bench_fit.py``); it must not hold a
+study named ``bench`` with another definition. CPU time is reported next to wall time
+because a shared machine makes wall time noisy.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import time
 from pathlib import Path
 
 from ocu_server.experiment.batch import BatchProgress, run_batch
+from ocu_server.experiment.executor import make_executor
 from ocu_server.experiment.study import parse_study
 
 FULL = 16
@@ -25,6 +31,9 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--time-limit", type=float, default=900.0, help="trial limit (s)")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--executor", choices=["process", "ray"], default="process")
+    ap.add_argument("--address", default=None)
+    ap.add_argument("--db", default=None, help="keep the study database here")
     args = ap.parse_args()
     study = parse_study({
         "name": "bench", "arena": "sim_maze", "design": "latin_square",
@@ -33,16 +42,21 @@ def main() -> None:
                        {"name": "RI", "mode": "ri", "switcher": "none"}],
         "training": None, "trial_time_limit_s": args.time_limit})
     with tempfile.TemporaryDirectory() as tmp:
+        db = Path(args.db) if args.db else Path(tmp) / "bench.sqlite3"
         bar = BatchProgress(args.participants * 3, args.participants, "bench")
+        ex = make_executor(args.executor, args.workers, args.address)
         cpu0 = time.process_time()
-        res = run_batch(Path(tmp) / "bench.sqlite3", study, args.participants,
-                        seed=args.seed, workers=args.workers, progress=bar)
-        bar.close()
+        try:
+            res = run_batch(db, study, args.participants, seed=args.seed, executor=ex,
+                            progress=bar)
+        finally:
+            bar.close()
+            ex.close()
         parent_cpu = time.process_time() - cpu0
     rate = res.trials / res.wall_s * 60.0
-    print(f"{res.trials} trials ({args.participants} participants x 3), workers "
-          f"{args.workers}: wall {res.wall_s:.1f} s, {rate:.1f} trials/min; CPU "
-          f"{res.cpu_s:.1f} s in workers + {parent_cpu:.1f} s parent; simulated "
+    print(f"{res.trials} trials ({args.participants} participants x 3), {args.executor} "
+          f"executor, workers {args.workers}: wall {res.wall_s:.1f} s, {rate:.1f} trials/min; CPU "
+          f"{res.cpu_s:.1f} s in workers + {parent_cpu:.1f} s driver (writes the DB); simulated "
           f"{res.sim_time_s:.0f} s ({res.sim_time_s / res.wall_s:.0f}x real time); "
           f"mean CPU per trial {res.cpu_s / max(res.trials, 1):.2f} s")
     if args.participants != FULL:

@@ -224,3 +224,22 @@ def test_a_running_trial_of_another_host_is_never_marked_incomplete(tmp_path: Pa
         assert rec.status == "incomplete" and store.foreign_running == []
         with pytest.raises(Exception, match="not running"):
             store.recover_trial(tid)
+
+
+def test_fit_grid_on_ray_equals_serial(ray_cluster: None) -> None:
+    import numpy as np
+
+    from ocu_server.experiment.fit import FitTrial, evaluate_grid
+    from ocu_server.experiment.replay import ReplayInputs
+    from ocu_server.switching import EmicsConfig
+
+    rng = np.random.default_rng(2)
+    n = 2000
+    cmd = 0.3 - np.repeat(rng.uniform(0.0, 0.15, 40), n // 40)[:n]
+    inp = ReplayInputs(np.arange(n) / 20.0, np.full(n, 0.3), cmd, np.ones(n, bool), 20.0, 10.0)
+    trials = [FitTrial("a", inp, EmicsConfig(), (10.0, 40.0)),
+              FitTrial("b", inp, EmicsConfig(), (25.0,))]
+    grid = {"alpha": [0.04, 0.06, 0.08], "lockout_s": [5.0, 10.0]}
+    with make_executor("ray") as ex:
+        on_ray = evaluate_grid(trials, grid, 3.0, 5.0, ex)
+    np.testing.assert_array_equal(on_ray, evaluate_grid(trials, grid, 3.0, 5.0))

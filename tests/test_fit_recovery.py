@@ -76,3 +76,37 @@ def test_fit_rejects_unknown_parameters() -> None:
     trials = [FitTrial("x", inp, ThresholdConfig(), (5.0,))]
     with pytest.raises(ValueError, match="no parameter 'gain'"):
         fit_trials(trials, {"gain": [1.0]}, 2.0, 5.0)
+
+
+def _with_gaps(seed: int, n_ticks: int = 1500) -> ReplayInputs:
+    """Synthetic inputs whose goal comes and goes (gating) and whose error crosses the fuzzy
+    terms' slopes and flat parts."""
+    base = _synthetic(seed, n_ticks)
+    rng = np.random.default_rng(seed + 100)
+    goal = np.repeat(rng.random(60) < 0.8, n_ticks // 60 + 1)[:n_ticks]
+    cmd = base.cmd_v - np.repeat(rng.uniform(-0.05, 0.1, 60), n_ticks // 60 + 1)[:n_ticks]
+    return ReplayInputs(base.t, np.where(goal, base.expert_v, 0.0), cmd, goal, 20.0, 10.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fast_switch_times_equal_the_switchers_own_decisions(seed: int) -> None:
+    from ocu_server.experiment.replay import switch_times
+    from ocu_server.switching import EmicsConfig
+
+    inp = _with_gaps(seed)
+    configs: list[EmicsConfig | ThresholdConfig] = []
+    for alpha in (0.02, 0.06, 0.1):
+        for lockout in (0.0, 5.0):
+            configs.append(EmicsConfig(alpha=alpha, lockout_s=lockout, warmup_ticks=16))
+            configs.append(EmicsConfig(alpha=alpha, lockout_s=lockout, warmup_ticks=0,
+                                       rate_hz=10.0, gate_on_goal=False))
+            configs.append(ThresholdConfig(alpha=alpha, lockout_s=lockout, threshold=0.06))
+    switched = 0
+    for cfg in configs:
+        full = run_switcher(inp, cfg, keep_decisions=True)
+        t, *_ = inp.at_rate(cfg.rate_hz)
+        expected = [float(t[i]) for i, d in enumerate(full.decisions) if d.switch]
+        assert full.predicted_switch_times == expected
+        assert switch_times(inp, cfg) == expected, cfg
+        switched += len(expected)
+    assert switched > 50  # the configurations do switch

@@ -17,11 +17,20 @@ Row ``k`` is written with ``t = k / sim_rate_hz`` (s), the time the live switche
 ``loa_changed`` event with (rounded to 1e-9 s like the Trial's events). This needs a sample
 for EVERY simulation tick — the recorder's default (``sample_every = 1``); a log with gaps is
 refused (:class:`ReplayError`).
+
+Speed (``run_switcher(..., keep_decisions=False)``, what ``fit`` calls once per trial and grid
+point): the switcher's state machine runs as one tight loop over plain floats
+(:func:`switch_times`, the same arithmetic as ``FilteredSwitcher.update``, in the same order,
+so the times are bit-identical — tested), the fuzzy engine is parsed once per rule base, not
+per run, and its largest-of-maximum defuzzifier takes an exact shortcut (see
+:class:`_FastLomEngine`). No navigation is re-run: the inputs are the logged ones.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -36,6 +45,8 @@ from ocu_server.switching import (
     ThresholdConfig,
     ThresholdSwitcher,
 )
+from ocu_server.switching.fuzzy import SHIPPED_FLL, FuzzyEngine, _lom
+from ocu_server.switching.tolerance import MACHEPS
 from ocu_server.trial.config import TrialConfig
 
 __all__ = [
@@ -47,6 +58,7 @@ __all__ = [
     "replay_inputs",
     "replay_trial",
     "run_switcher",
+    "switch_times",
     "switcher_config_of",
 ]
 
@@ -123,9 +135,132 @@ def switcher_config_of(log: TrialLog, kind: str | None = None) -> SwitcherConfig
     return cfg.threshold if k == "threshold" else cfg.emics
 
 
+class _FastLomEngine(FuzzyEngine):
+    """The same engine with an exact shortcut for the largest-of-maximum defuzzifier.
+
+    ``_lom`` scans all bins with fuzzylite's tolerant ``ymax`` update (in Python). Let ``M``
+    be the aggregated maximum and ``j`` the LAST bin with ``y == M``: the scan takes bin ``j``
+    (``M >= ymax`` so far), and if every later bin is below ``M`` by at least the tolerance
+    none of them is taken afterwards, so the result is ``x_j``. Only when that check fails
+    (a later bin within 1e-6 of ``M``) or a NaN is present does the full scan run. All other
+    outputs (other defuzzifiers, no rule fired, lock-previous) go to the base class. Results
+    are memoised on the exact fired (term, degree) list, which repeats whenever the inputs sit
+    on the flat parts of the terms."""
+
+    _MEMO_MAX = 200_000
+
+    def __init__(self, spec: Any) -> None:
+        super().__init__(spec)
+        self._memo: dict[tuple[str, tuple[tuple[str, float], ...]], float] = {}
+
+    def _defuzzify(self, name: str, terms: list[tuple[str, float]]) -> float:
+        out = self.spec.outputs[name]
+        if not terms or not out.enabled or out.lock_previous \
+                or out.defuzzifier != "LargestOfMaximum":
+            return super()._defuzzify(name, terms)
+        if math.isfinite(self._values[name]):
+            self._previous[name] = self._values[name]
+        key = (name, tuple(terms))
+        hit = self._memo.get(key)
+        if hit is not None:
+            self._values[name] = hit
+            return hit
+        ys = np.zeros_like(self._grids[name])
+        for tname, degree in terms:
+            ys = np.fmax(ys, np.fmin(self._term_grids[(name, tname)], degree))
+        top = float(ys.max())
+        j = len(ys) - 1 - int(np.argmax(ys[::-1] == top))
+        tail = ys[j + 1:]
+        if math.isnan(top) or not bool(np.all(top - tail >= MACHEPS)):
+            result = _lom(self._grid_lists[name], ys.tolist(), out.maximum)
+        else:
+            result = self._grid_lists[name][j]
+        result = out.bound(result)
+        self._values[name] = result
+        if len(self._memo) >= self._MEMO_MAX:
+            self._memo.clear()
+        self._memo[key] = result
+        return result
+
+
+_ENGINES: dict[Path, _FastLomEngine] = {}
+
+
+def _engine_for(config: EmicsConfig) -> _FastLomEngine:
+    """One parsed engine per rule base file (the fit replays thousands of times)."""
+    path = Path(config.fll_path or SHIPPED_FLL)
+    eng = _ENGINES.get(path)
+    if eng is None:
+        loaded = _FastLomEngine.from_fll(path)
+        assert isinstance(loaded, _FastLomEngine)
+        eng = _ENGINES[path] = loaded
+    return eng
+
+
+def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
+    """The times (s) a fresh switcher built from ``config`` switches at on ``inputs``: exactly
+    what :func:`run_switcher` gives, without building a decision per tick (the filter,
+    warm-up, gating and lockout of ``FilteredSwitcher.update`` in one loop)."""
+    t, ev, cv, ga = inputs.at_rate(config.rate_hz)
+    if not (np.all(np.isfinite(ev)) and np.all(np.isfinite(cv))):
+        raise ValueError("non-finite switcher input in the replay")
+    e_arr = np.abs(ev - cv)
+    if config.error_clamp is not None:
+        e_arr = np.minimum(e_arr, config.error_clamp)
+    gated_arr = ~ga if config.gate_on_goal else np.zeros(len(t), dtype=bool)
+    es, cmds, gated, ts = e_arr.tolist(), cv.tolist(), gated_arr.tolist(), t.tolist()
+    threshold = isinstance(config, ThresholdConfig)
+    thr = config.threshold if isinstance(config, ThresholdConfig) else 0.0
+    if not threshold:
+        assert isinstance(config, EmicsConfig)
+        engine = _engine_for(config)
+        engine.restart()
+        if sorted(engine.input_names) != ["error", "speed"]:
+            raise ValueError(f"fll_path: rule base inputs must be 'error' and 'speed', got "
+                             f"{engine.input_names}")
+        evaluate = engine.evaluate_detailed
+    alpha = config.effective_alpha
+    one_minus = 1.0 - alpha
+    warm_n = config.effective_warmup_ticks
+    lock_n = config.lockout_ticks
+    ema = warm_sum = 0.0
+    warm_count = lock_left = 0
+    restart = False
+    out: list[float] = []
+    for i in range(len(es)):
+        if lock_left > 0:
+            lock_left -= 1
+            if lock_left == 0:
+                restart = True
+            continue
+        if gated[i]:
+            continue
+        if restart:
+            restart = False
+            ema = warm_sum = 0.0
+            warm_count = 0
+        e = es[i]
+        if warm_count < warm_n:
+            warm_sum += e
+            warm_count += 1
+            ema = warm_sum / warm_n
+            continue
+        ema = alpha * e + one_minus * ema
+        if ema > thr if threshold else evaluate(error=ema, speed=cmds[i]).output > 0.0:
+            out.append(float(ts[i]))
+            lock_left = lock_n
+            if lock_n == 0:
+                ema = warm_sum = 0.0
+                warm_count = 0
+    return out
+
+
 def run_switcher(inputs: ReplayInputs, config: SwitcherConfig, keep_decisions: bool = True
                  ) -> ReplayResult:
-    """Feed ``inputs`` through a fresh switcher built from ``config``."""
+    """Feed ``inputs`` through a fresh switcher built from ``config`` (``keep_decisions``
+    False: only the switch times, by :func:`switch_times`)."""
+    if not keep_decisions:
+        return ReplayResult(switch_times(inputs, config))
     sw: Emics | ThresholdSwitcher = (ThresholdSwitcher(config)
                                      if isinstance(config, ThresholdConfig) else Emics(config))
     t, ev, cv, ga = inputs.at_rate(config.rate_hz)
