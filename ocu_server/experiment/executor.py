@@ -152,6 +152,8 @@ class ProcessExecutor:
             return
 
         def done(f: cf.Future[R]) -> None:
+            if outer.cancelled():  # the caller gave up on it
+                return
             if f.cancelled():
                 outer.cancel()
                 return
