@@ -46,7 +46,7 @@ from ocu_server.switching import (
     ThresholdSwitcher,
 )
 from ocu_server.switching.fuzzy import SHIPPED_FLL, FuzzyEngine, _lom
-from ocu_server.switching.tolerance import MACHEPS
+from ocu_server.switching.tolerance import MACHEPS, is_gt
 from ocu_server.trial.config import TrialConfig
 
 __all__ = [
@@ -145,13 +145,71 @@ class _FastLomEngine(FuzzyEngine):
     (a later bin within 1e-6 of ``M``) or a NaN is present does the full scan run. All other
     outputs (other defuzzifiers, no rule fired, lock-previous) go to the base class. Results
     are memoised on the exact fired (term, degree) list, which repeats whenever the inputs sit
-    on the flat parts of the terms."""
+    on the flat parts of the terms.
+
+    :meth:`output_of` memoises one level higher: with every output enabled and none
+    ``lock-previous`` the engine is a pure function of the input memberships, so the first
+    output is cached on the tuple of membership degrees (the speed memberships themselves
+    are cached per input value: a trial's commanded speeds are the same at every grid
+    point)."""
 
     _MEMO_MAX = 200_000
 
     def __init__(self, spec: Any) -> None:
         super().__init__(spec)
         self._memo: dict[tuple[str, tuple[tuple[str, float], ...]], float] = {}
+        self._pure = all(o.enabled and not o.lock_previous for o in spec.outputs.values())
+        self._mu_memo: dict[str, dict[float, tuple[float, ...]]] = {n: {} for n in spec.inputs}
+        self._out_memo: dict[tuple[tuple[float, ...], ...], float] = {}
+
+    def output_of(self, **inputs: float) -> float:
+        """``evaluate(**inputs)`` (the first output), the same value, memoised (see the class
+        docstring); ``inputs`` must be exactly the engine's input variables."""
+        if not self._pure:
+            return self.evaluate_detailed(**inputs).output
+        spec = self.spec
+        parts: list[tuple[float, ...]] = []
+        for name, var in spec.inputs.items():
+            v = var.bound(float(inputs[name]))
+            memo = self._mu_memo[name]
+            mu = memo.get(v)
+            if mu is None:
+                if len(memo) >= self._MEMO_MAX:
+                    memo.clear()
+                mu = memo[v] = tuple(term.membership(v) for term in var.terms.values())
+            parts.append(mu)
+        key = tuple(parts)
+        out = self._out_memo.get(key)
+        if out is None:
+            out = self._first_output({name: dict(zip(var.terms, mu, strict=True))
+                                      for (name, var), mu in zip(spec.inputs.items(), parts,
+                                                                 strict=True)})
+            if len(self._out_memo) >= self._MEMO_MAX:
+                self._out_memo.clear()
+            self._out_memo[key] = out
+        return out
+
+    def _first_output(self, memberships: dict[str, dict[str, float]]) -> float:
+        """The rule and defuzzification steps of ``evaluate_detailed`` for the first output,
+        from given memberships (without the per-rule bookkeeping)."""
+        spec = self.spec
+        first = next(iter(spec.outputs))
+        fired: list[tuple[str, float]] = []
+        for block in spec.rule_blocks:
+            if not block.enabled:
+                continue
+            for rule in block.rules:
+                degree = rule.weight * self._degree(rule.antecedent, memberships)
+                if not is_gt(degree, 0.0):
+                    continue
+                for concl in rule.conclusions:
+                    if concl.variable != first or not spec.outputs[first].enabled:
+                        continue
+                    d = degree
+                    for _ in range(concl.nots):
+                        d = 1.0 - d
+                    fired.append((concl.term, d))
+        return self._defuzzify(first, fired)
 
     def _defuzzify(self, name: str, terms: list[tuple[str, float]]) -> float:
         out = self.spec.outputs[name]
@@ -218,7 +276,7 @@ def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
         if sorted(engine.input_names) != ["error", "speed"]:
             raise ValueError(f"fll_path: rule base inputs must be 'error' and 'speed', got "
                              f"{engine.input_names}")
-        evaluate = engine.evaluate_detailed
+        output_of = engine.output_of
     alpha = config.effective_alpha
     one_minus = 1.0 - alpha
     warm_n = config.effective_warmup_ticks
@@ -246,7 +304,7 @@ def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
             ema = warm_sum / warm_n
             continue
         ema = alpha * e + one_minus * ema
-        if ema > thr if threshold else evaluate(error=ema, speed=cmds[i]).output > 0.0:
+        if ema > thr if threshold else output_of(error=ema, speed=cmds[i]) > 0.0:
             out.append(float(ts[i]))
             lock_left = lock_n
             if lock_n == 0:
