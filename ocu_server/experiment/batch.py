@@ -248,10 +248,12 @@ def run_trial_task(task: TrialTask) -> TrialOutcome:
     op_rng, tlx_rng = rng.spawn(2)
     op = _operator_for(task.operator, trial.arena, task.kind, params, op_rng)
     events: list[Event] = list(trial.events)
+    state = trial.snapshot()
     while not trial_done(trial, baseline):
-        inp = op.act(trial.snapshot(), events)
+        inp = op.act(state, events)
         events = trial.step(inp)
-        recorder.record(trial.snapshot(), events)
+        state = trial.snapshot()  # one snapshot per tick: recorded, then the next act's input
+        recorder.record(state, events)
     return TrialOutcome(task.trial_id, recorder.take_rows(), trial_end_reason(trial, baseline),
                         recorder.last_t, placements_of(trial.arena), simulated_tlx(tlx_rng),
                         time.process_time() - cpu0)
