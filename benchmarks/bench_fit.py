@@ -1,11 +1,12 @@
 """Benchmark: ``fit`` of the fuzzy switcher (EMICS) over a 9 x 9 grid on 48 logged trials.
 
 Takes the completed trials of a study database (default: the one ``bench_batch.py --db``
-keeps; all control modes, so 16 participants x HI/MI/RI = 48 trials) and, if the study has
-fewer, repeats them up to ``--trials`` (said so in the output: the cost per trial is what is
-measured). Prints wall and CPU time (driver + worker processes) of ``fit_trials``, and the
-cost of the switcher's per-tick decision path (what fit ran before) on a few grid points for
-comparison; checks that both give the same switch times there.
+keeps; all control modes, so 16 participants x HI/MI/RI = 48 trials). If the study has fewer
+than ``--trials``, the fit runs on the distinct ones and the figures are extrapolated linearly
+(said so in the output; trials are NOT repeated, since the replay's memo would make repeats
+nearly free and flatter the figure). Prints wall and CPU time (driver + worker processes)
+of ``fit_trials``, and the cost of the switcher's per-tick decision path (what fit ran
+before) on a few grid points for comparison; checks that both give the same switch times there.
 
     .venv/bin/python benchmarks/bench_fit.py --db B.sqlite3 [--study bench] [--workers 2]
         [--executor process|ray]
@@ -47,7 +48,8 @@ def main() -> None:
         have = study_fit_trials(store, args.study, "fuzzy", modes=("hi", "mi", "ri"))
     if not have:
         raise SystemExit(f"no completed trials in study {args.study!r} of {args.db}")
-    trials = [have[i % len(have)] for i in range(args.trials)]
+    trials = have[: args.trials]
+    scale = args.trials / len(trials)
     ticks = sum(len(t.inputs.at_rate(t.base.rate_hz)[0]) for t in trials)
     grid = parse_grid(args.grid)
     npts = len(grid_points(grid))
@@ -59,16 +61,19 @@ def main() -> None:
         ex.close()
     wall = time.monotonic() - t0
     cpu = time.process_time() - cpu0 + _children_cpu() - ch0
-    rep = "" if len(have) >= args.trials else f" ({len(have)} distinct, repeated)"
     print(f"fit {'x'.join(str(len(v)) for v in grid.values())} grid ({npts} points) on "
-          f"{len(trials)} trials{rep}, {ticks} switcher ticks each point, {args.executor} "
+          f"{len(trials)} trials, {ticks} switcher ticks each point, {args.executor} "
           f"x{args.workers}: wall {wall:.1f} s, CPU {cpu:.1f} s "
           f"({cpu / (npts * ticks) * 1e6:.2f} us CPU per switcher tick); best {res.best}, "
           f"cost {res.best_cost:.2f}")
+    if scale != 1.0:
+        print(f"EXTRAPOLATED to {args.trials} trials (linear): wall {wall * scale:.0f} s, "
+              f"CPU {cpu * scale:.0f} s ({cpu * scale / max(args.workers, 1):.0f} s wall on "
+              f"{args.workers} idle cores)")
     pts = grid_points(grid)[:: max(1, npts // max(args.compare_points, 1))][:args.compare_points]
     slow = fast = 0.0
     for p in pts:
-        for tr in trials[: len(have)]:
+        for tr in trials:
             cfg = _config_with(tr.base, p)
             a = time.process_time()
             full = run_switcher(tr.inputs, cfg, keep_decisions=True)
@@ -79,7 +84,7 @@ def main() -> None:
             slow, fast = slow + b - a, fast + c - b
     if pts:
         print(f"per-tick decision path vs fit's replay loop on {len(pts)} point(s) x "
-              f"{min(len(have), len(trials))} trials: {slow:.2f} s vs {fast:.2f} s CPU "
+              f"{len(trials)} trials: {slow:.2f} s vs {fast:.2f} s CPU "
               f"({slow / max(fast, 1e-9):.1f}x), same switch times")
 
 
