@@ -220,10 +220,19 @@ def test_a_running_trial_of_another_host_is_never_marked_incomplete(tmp_path: Pa
     with Store(db) as store:
         assert store.recovered == [] and store.foreign_running == [tid]
         assert store.get_trial(tid).status == "running"
-        rec = store.recover_trial(tid)
-        assert rec.status == "incomplete" and store.foreign_running == []
-        with pytest.raises(Exception, match="not running"):
-            store.recover_trial(tid)
+        nxt = store.list_trials("hosts", p.code)[1].id
+        with pytest.raises(Exception, match=f"another host.*ocu-sim study recover {tid}"):
+            store.start_trial(nxt, seed=2, force=True)
+    from ocu_server.experiment.cli import add_study_commands
+
+    parser = argparse.ArgumentParser(prog="ocu-sim")
+    add_study_commands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["study", "recover", str(tid), "--db", str(db)])
+    assert args.func(args) == 0
+    with Store(db) as store:
+        assert store.get_trial(tid).status == "incomplete" and store.foreign_running == []
+    with pytest.raises(StudyCliError, match="not running"):
+        args.func(args)
 
 
 def test_fit_grid_on_ray_equals_serial(ray_cluster: None) -> None:

@@ -107,6 +107,15 @@ def _cmd_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_recover(args: argparse.Namespace) -> int:
+    """Mark a running trial incomplete by hand (one of another host known to be dead)."""
+    with _store(args) as store:
+        rec = store.recover_trial(args.trial_id)
+        print(f"trial {rec.id} ({rec.participant} {rec.condition}) marked incomplete; its log "
+              "is kept and the next run retries it")
+    return 0
+
+
 def _cmd_metrics(args: argparse.Namespace) -> int:
     from ocu_server.experiment.metrics import MetricsConfig, format_metrics_table, study_metrics
 
@@ -174,7 +183,7 @@ def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     """Add ``study``, ``metrics`` and ``export`` to the ``ocu-sim`` subcommands."""
     s = sub.add_parser("study", help="experiment studies: create, register, status, run")
     ss = s.add_subparsers(dest="study_cmd", required=True,
-                          metavar="{create,register,status,run}")
+                          metavar="{create,register,status,run,recover}")
     c = ss.add_parser("create", help="create a study from a YAML definition")
     c.add_argument("file", metavar="FILE.yaml")
     _db_arg(c)
@@ -195,6 +204,12 @@ def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     rn.add_argument("--operator", default="delegating")
     _db_arg(rn)
     rn.set_defaults(func=handle_user_errors(_cmd_run))
+    rc = ss.add_parser("recover", help="mark a running trial incomplete (e.g. one of another "
+                                       "host whose process is gone); it is never done "
+                                       "automatically for other hosts")
+    rc.add_argument("trial_id", type=int, metavar="TRIAL_ID")
+    _db_arg(rc)
+    rc.set_defaults(func=handle_user_errors(_cmd_recover))
     m = sub.add_parser("metrics", help="per-trial metrics of a study as a table")
     m.add_argument("study")
     m.add_argument("--json", action="store_true", help="one JSON list instead of a table")

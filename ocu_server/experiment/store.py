@@ -549,9 +549,12 @@ class Store:
             running = c.execute("SELECT id, condition FROM trials WHERE participant_id = ? AND "
                                 "status = 'running'", (tr.participant_id,)).fetchone()
             if running is not None:
+                hint = (" (owned by another host; if that process is gone: ocu-sim study "
+                        f"recover {running[0]})" if int(running[0]) in self.foreign_running
+                        else "")
                 raise StudyError("trial_running",
                                  f"participant {tr.participant!r} already has trial "
-                                 f"{running[0]} ({running[1]}) running")
+                                 f"{running[0]} ({running[1]}) running{hint}")
             if not force:
                 rows = c.execute(_TRIAL_SELECT + " WHERE t.participant_id = ? AND "
                                  "t.order_index < ?", (tr.participant_id, tr.order_index)
