@@ -242,7 +242,8 @@ def run_trial_task(task: TrialTask) -> TrialOutcome:
     params = OperatorParams.model_validate_json(task.params_json)
     trial = build_trial(task.arena, task.config, task.seed)
     baseline = task.kind == "baseline"
-    recorder = TrialRecorder(None, task.trial_id, recording=task.recording)
+    recorder = TrialRecorder(None, task.trial_id, recording=task.recording,
+                             config=task.config.model_dump(mode="json"))
     if baseline:
         trial.trigger_task(task.baseline_task or "mental_rotation")
     recorder.add_events(drain_pending(trial))

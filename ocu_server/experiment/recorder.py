@@ -65,7 +65,9 @@ class TrialRecorder:
     def __init__(self, store: Store | None, trial_id: int, *, commit_every_s: float = 1.0,
                  commit_every_wall_s: float = 1.0, sample_every: int = 1,
                  wall_clock: Callable[[], float] = time.monotonic,
-                 recording: RecordingConfig | None = None) -> None:
+                 recording: RecordingConfig | None = None,
+                 config: dict[str, Any] | None = None) -> None:
+        tr: TrialRecord | None = None
         if store is not None:
             tr = store.get_trial(trial_id)
             if tr.status != "running":
@@ -84,7 +86,9 @@ class TrialRecorder:
         self._answers: list[tuple[Any, ...]] = []
         self._truth: dict[str, list[str]] = {}
         self.recording = recording if recording is not None else RecordingConfig()
-        laser = (tr.config or {}).get("laser") or {}
+        # the trial's config: the stored one, or (no store: a batch worker) the one given
+        cfg = (tr.config if tr is not None else config) or {}
+        laser = cfg.get("laser") or {}
         self._range_min = float(laser.get("range_min", 0.0))
         self._scans: list[tuple[Any, ...]] = []
         self._plans: list[tuple[Any, ...]] = []
