@@ -36,7 +36,15 @@ mean 0.10000000000000002 (pyfuzzylite: NaN, every membership 0), speed -0.025 wi
 (rule-2/rule-3 tie within 1e-6 in C++), and the decision boundary E = 0.07357142000000001
 (C++ fires when large >= medium - 1e-6, pyfuzzylite only when large >= medium).
 
-Usage: ``python scripts/gen_fuzzy_golden.py [--pyfuzzylite] [--out tests/data/fuzzy_golden.json]``
+Also writes ``tests/data/fuzzy_golden_switchers.json`` (``--switchers`` writes ONLY that file, so
+the EMICS tables above stay untouched): the operator-state / intent rule bases
+``switching/switchers/ca.fll`` and ``hier.fll`` (``First`` activation, ``very`` hedge) over
+grids through FOLLOWUPS.md's rule thresholds, and a third engine exercising ``First(n,
+threshold)`` with n > 1 and the hedges ``very``, ``somewhat``, ``not very``, all evaluated by
+the same C++ oracle.
+
+Usage: ``python scripts/gen_fuzzy_golden.py [--pyfuzzylite] [--switchers]
+[--out tests/data/fuzzy_golden.json]``
 """
 
 from __future__ import annotations
@@ -290,12 +298,96 @@ def write_extra(out: Path, workdir: Path) -> None:
     print(f"wrote {out} ({len(pts)} rows)")
 
 
+SWITCHER_DIR = ROOT / "ocu_server" / "switching" / "switchers"
+
+#: A small engine for ``First(n, threshold)`` with n = 2 and every supported hedge.
+HEDGES_FLL = """\
+Engine: hedges
+InputVariable: a
+  enabled: true
+  range: 0.000 1.000
+  lock-range: false
+  term: low Ramp 0.700 0.000
+  term: high Ramp 0.300 1.000
+InputVariable: b
+  enabled: true
+  range: 0.000 1.000
+  lock-range: false
+  term: low Triangle 0.000 0.000 0.800
+  term: high Trapezoid 0.200 0.600 1.000 1.000
+OutputVariable: y
+  enabled: true
+  range: 0.000 1.000
+  lock-range: false
+  aggregation: Maximum
+  defuzzifier: Centroid 100
+  default: nan
+  lock-previous: false
+  term: s Triangle 0.000 0.200 0.400
+  term: m Triangle 0.300 0.500 0.700
+  term: l Triangle 0.600 0.800 1.000
+RuleBlock: first2
+  enabled: true
+  conjunction: Minimum
+  disjunction: Maximum
+  implication: Minimum
+  activation: First 2 0.3
+  rule: if a is very high and b is somewhat high then y is l
+  rule: if a is not very low then y is m
+  rule: if b is very low or a is somewhat low then y is s
+  rule: if a is high then y is very s
+"""
+
+#: Grids through the FOLLOWUPS.md thresholds (first rule > 0) of ca.fll / hier.fll.
+SW_ERRORS = [0.0, 0.02, 0.05, 0.06, 0.065, 0.07, 0.0736, 0.075, 0.08, 0.085, 0.09, 0.1]
+SW_SPEEDS = [-0.4, -0.1, -0.03, -0.025, -0.02, 0.0, 1e-7, 0.02, 0.1, 0.4]
+SW_LOAS = [0.0, 1.0, 2.0]
+SW_CAS = [0.0, 10.0, 18.0, 19.0, 20.0, 22.0, 25.0, 50.0]
+SW_BOIRS = [0.0, 0.3, 0.45, 0.5, 0.55, 0.6, 0.8, 1.0]
+
+
+def write_switchers(out: Path, workdir: Path) -> None:
+    import itertools
+
+    engines: dict[str, object] = {}
+    ca_names = ["error", "speed", "current_loa", "cognitive_availability"]
+    ca_pts = [tuple(p) for p in itertools.product(SW_ERRORS, SW_SPEEDS, SW_LOAS, SW_CAS)]
+    hier_names = [*ca_names, "boir"]
+    hier_pts = [tuple(p) for p in itertools.product(SW_ERRORS, SW_SPEEDS, SW_LOAS,
+                                                    [*SW_CAS[::2], 20.0], SW_BOIRS)]
+    hedge_pts = [(a / 20.0, b / 20.0) for a in range(21) for b in range(21)]
+    for name, text, names, pts in (
+            ("ca", (SWITCHER_DIR / "ca.fll").read_text(), ca_names, ca_pts),
+            ("hier", (SWITCHER_DIR / "hier.fll").read_text(), hier_names, hier_pts),
+            ("hedges", HEDGES_FLL, ["a", "b"], hedge_pts)):
+        rows = run_oracle_generic(text, names, list(pts), workdir)
+        engines[name] = {
+            "fll_sha256": hashlib.sha256(text.encode()).hexdigest(),
+            "fll": text if name == "hedges" else f"ocu_server/switching/switchers/{name}.fll",
+            "inputs": names,
+            "rows": [[*p, None if math.isnan(r[0]) else r[0]]
+                     for p, r in zip(pts, rows, strict=True)],
+        }
+    doc = {"generator": {"script": "scripts/gen_fuzzy_golden.py --switchers",
+                         "oracle": oracle_version()},
+           "layout": "rows = [input values in 'inputs' order..., first output (null = NaN)]",
+           "engines": engines}
+    out.write_text(json.dumps(doc, separators=(",", ":")) + "\n")
+    print(f"wrote {out} ({len(ca_pts)} ca, {len(hier_pts)} hier, {len(hedge_pts)} hedges rows)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "tests" / "data" / "fuzzy_golden.json")
     ap.add_argument("--pyfuzzylite", action="store_true",
                     help="also evaluate with pyfuzzylite 8 in a /tmp venv and record differences")
+    ap.add_argument("--switchers", action="store_true",
+                    help="write only fuzzy_golden_switchers.json (ca.fll, hier.fll, hedges)")
     args = ap.parse_args()
+    if args.switchers:
+        with tempfile.TemporaryDirectory() as tmp:
+            write_switchers(args.out.with_name("fuzzy_golden_switchers.json"), Path(tmp))
+        return
     errors, speeds = grid()
     points = [(e, s) for e in errors for s in speeds]
     probes: list[tuple[float, float, str]] = [

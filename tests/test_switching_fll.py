@@ -91,7 +91,7 @@ BAD = [
     ("if error is large and speed", "if error large and speed", "expected 'is'"),
     ("if error is large and speed", "if (error is large and speed", "missing ')'"),
     ("if error is large and speed", "when error is large and speed", "must start with 'if'"),
-    ("speed is not reverse then", "speed is very reverse then", "unknown term"),
+    ("speed is not reverse then", "speed is extremely reverse then", "unknown term"),
     ("then change_LOA is change", "then change_LOA is change with", "weight"),
     ("then change_LOA is change", "change_LOA is change", "no 'then'"),
 ]

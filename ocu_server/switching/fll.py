@@ -5,11 +5,15 @@ Supported: sections ``Engine``, ``InputVariable``, ``OutputVariable``, ``RuleBlo
 Rectangle), ``aggregation``, ``defuzzifier`` (LargestOfMaximum, SmallestOfMaximum,
 MeanOfMaximum, Centroid; optional resolution, default 100 as in fuzzylite), ``default``,
 ``lock-previous``, ``conjunction``, ``disjunction``, ``implication``, ``activation``
-(General only), ``rule``. Norms: Minimum / Maximum (or ``none``). ``#`` starts a comment.
-Rules: ``if <antecedent> then <var> is [not ...] <term> [and ...] [with <weight>]``; the
-antecedent has propositions ``<var> is [not ...] <term>`` joined by ``and`` / ``or`` with
+(``General``, or ``First [rules [threshold]]`` as fuzzylite's ``First``: only the first
+``rules`` rules, in order, whose degree is > 0 and >= ``threshold`` are triggered), ``rule``.
+Norms: Minimum / Maximum (or ``none``). ``#`` starts a comment.
+Rules: ``if <antecedent> then <var> is [hedge ...] <term> [and ...] [with <weight>]``; the
+antecedent has propositions ``<var> is [hedge ...] <term>`` joined by ``and`` / ``or`` with
 parentheses; ``and`` binds tighter than ``or`` (as fuzzylite's function precedence), both
-left-associative. Every error raises :class:`FllError` with the 1-based line number.
+left-associative. Hedges (fuzzylite's): ``not`` (1 - mu), ``very`` (mu^2), ``somewhat``
+(sqrt mu); as in fuzzylite they apply right to left (the one next to the term first), so
+``not very large`` = 1 - large^2. Every error raises :class:`FllError` with the 1-based line number.
 """
 
 from __future__ import annotations
@@ -68,13 +72,22 @@ class OutputVariable(Variable):
     lock_previous: bool = False
 
 
+#: Supported hedges (fuzzylite ``Not``, ``Very``, ``Somewhat``).
+HEDGES = ("not", "very", "somewhat")
+
+
 @dataclass(frozen=True)
 class Proposition:
-    """``variable is [not ...] term``; ``nots`` = number of ``not`` hedges."""
+    """``variable is [hedge ...] term``; ``hedges`` in text order (applied right to left)."""
 
     variable: str
     term: str
-    nots: int
+    hedges: tuple[str, ...] = ()
+
+    @property
+    def nots(self) -> int:
+        """Number of ``not`` hedges."""
+        return sum(1 for h in self.hedges if h == "not")
 
 
 @dataclass(frozen=True)
@@ -107,6 +120,10 @@ class RuleBlock:
     disjunction: str | None = None
     implication: str | None = None
     activation: str = "General"
+    #: ``First`` activation: at most this many rules are triggered ...
+    first_rules: int = 1
+    #: ... each with degree >= this threshold (and > 0 within 1e-6)
+    first_threshold: float = 0.0
     rules: list[Rule] = field(default_factory=list)
 
 
@@ -286,9 +303,29 @@ def _rule_block_key(block: RuleBlock, key: str, value: str, line: int,
         else:
             raise FllError(line, f"disjunction: unsupported {value!r} (supported: Maximum, none)")
     elif key == "activation":
-        if value not in ("General", "none", ""):
-            raise FllError(line, f"activation: unsupported {value!r} (supported: General)")
-        block.activation = "General"
+        parts = value.split()
+        if not parts or parts[0] in ("General", "none"):
+            if len(parts) > 1:
+                raise FllError(line, f"activation: General takes no parameters, got {value!r}")
+            block.activation = "General"
+        elif parts[0] == "First":
+            if len(parts) > 3:
+                raise FllError(line, f"activation: expected 'First [rules [threshold]]', "
+                                     f"got {value!r}")
+            if len(parts) >= 2:
+                if not parts[1].isdigit() or int(parts[1]) < 1:
+                    raise FllError(line, f"activation: First rules must be a positive integer, "
+                                         f"got {parts[1]!r}")
+                block.first_rules = int(parts[1])
+            if len(parts) == 3:
+                thr = _scalar(parts[2], line, "activation threshold")
+                if not math.isfinite(thr):
+                    raise FllError(line, f"activation: First threshold must be finite, "
+                                         f"got {parts[2]!r}")
+                block.first_threshold = thr
+            block.activation = "First"
+        else:
+            raise FllError(line, f"activation: unsupported {value!r} (supported: General, First)")
     elif key == "rule":
         pending.append((line, value, block))
 
@@ -350,17 +387,17 @@ def _proposition(tokens: list[str], i: int, line: int, spec: EngineSpec,
     if i + 1 >= len(tokens) or tokens[i + 1] != "is":
         raise FllError(line, f"{where}: expected 'is' after {var!r}")
     j = i + 2
-    nots = 0
-    while j < len(tokens) and tokens[j] == "not":
-        nots += 1
+    hedges: list[str] = []
+    while j < len(tokens) and tokens[j] in HEDGES:
+        hedges.append(tokens[j])
         j += 1
     if j >= len(tokens):
         raise FllError(line, f"{where}: expected a term after '{var} is'")
     term = tokens[j]
     if term not in variables[var].terms:
         raise FllError(line, f"{where}: unknown term {term!r} of variable {var!r} "
-                             f"(hedges other than 'not' are not supported)")
-    return Proposition(var, term, nots), j + 1
+                             f"(supported hedges: {', '.join(HEDGES)})")
+    return Proposition(var, term, tuple(hedges)), j + 1
 
 
 class _AntecedentParser:

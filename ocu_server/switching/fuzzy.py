@@ -6,7 +6,10 @@ Reproduces fuzzylite 6 (C++) evaluation, including its 1e-6 tolerance:
    term membership, each ``not`` hedge maps mu -> 1 - mu; disabled variables give 0;
 2. ``and`` / ``or`` use the block's conjunction (Minimum) / disjunction (Maximum);
    rule activation = weight * antecedent degree; General activation triggers a rule only if
-   its activation is > 0 *beyond the tolerance* (``Op::isGt(a, 0)``, i.e. a > 1e-6);
+   its activation is > 0 *beyond the tolerance* (``Op::isGt(a, 0)``, i.e. a > 1e-6); First
+   activation (fuzzylite ``First(n, threshold)``) triggers only the first ``n`` rules in order
+   that pass that test and have activation >= threshold (``Op::isGE``); hedges: ``not``
+   1 - mu, ``very`` mu^2, ``somewhat`` sqrt(mu), applied right to left;
 3. each triggered rule adds its conclusion term, implied (Minimum) at the activation;
    aggregation (Maximum) starts from 0;
 4. the defuzzifier samples ``resolution`` bin midpoints x_i = min + (i + 0.5) * dx,
@@ -109,6 +112,18 @@ def _centroid(xs: FloatArray, ys: FloatArray) -> float:
     return moment / area
 
 
+def _hedge(hedges: tuple[str, ...], mu: float) -> float:
+    """Apply fuzzylite hedges right to left (the one next to the term first)."""
+    for h in reversed(hedges):
+        if h == "not":
+            mu = 1.0 - mu
+        elif h == "very":
+            mu = mu * mu
+        else:  # somewhat
+            mu = math.sqrt(mu)
+    return mu
+
+
 class FuzzyEngine:
     """A loaded FLL engine. Stateless except for ``lock-previous`` outputs (see
     :meth:`restart`)."""
@@ -178,6 +193,8 @@ class FuzzyEngine:
         activations: list[tuple[str, float]] = []
         triggered: list[bool] = []
         for block in spec.rule_blocks:
+            first = block.activation == "First"
+            n_triggered = 0
             for rule in block.rules:
                 if not block.enabled:
                     activations.append((rule.text, 0.0))
@@ -186,16 +203,18 @@ class FuzzyEngine:
                 degree = rule.weight * self._degree(rule.antecedent, memberships)
                 activations.append((rule.text, degree))
                 fires = is_gt(degree, 0.0)
+                if first:
+                    fires = (fires and n_triggered < block.first_rules
+                             and is_ge(degree, block.first_threshold))
                 triggered.append(fires)
                 if not fires:
                     continue
+                n_triggered += 1
                 for concl in rule.conclusions:
                     if not spec.outputs[concl.variable].enabled:
                         continue
-                    d = degree
-                    for _ in range(concl.nots):
-                        d = 1.0 - d
-                    fired[concl.variable].append((concl.term, d))
+                    fired[concl.variable].append(
+                        (concl.term, _hedge(concl.hedges, degree)))
         outputs = {n: self._defuzzify(n, fired[n]) for n in spec.outputs}
         return FuzzyEvaluation(values, memberships, activations, triggered, outputs)
 
@@ -203,10 +222,7 @@ class FuzzyEngine:
         if isinstance(node, Proposition):
             if not self.spec.inputs[node.variable].enabled:
                 return 0.0
-            result = mu[node.variable][node.term]
-            for _ in range(node.nots):
-                result = 1.0 - result
-            return result
+            return _hedge(node.hedges, mu[node.variable][node.term])
         assert isinstance(node, Operator)
         left = self._degree(node.left, mu)
         right = self._degree(node.right, mu)
