@@ -241,6 +241,8 @@ class Scenario(_Model):
     waypoints: dict[Name, PoseSpec] = Field(default_factory=dict)
     route: list[Name] = Field(default_factory=list)
     """Waypoint names in visiting order, from ``start``."""
+    intent_goals: dict[Name, PoseSpec] = Field(default_factory=dict)
+    """Extra candidate goals for intent recognition (BOIR), besides the waypoints."""
     regions: list[Region] = Field(default_factory=list)
     obstacles: list[Obstacle] = Field(default_factory=list)
     victims: list[Victim] = Field(default_factory=list)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -16,6 +16,13 @@ class SwitchDecision:
     ``change_LOA`` (fuzzy) or E - threshold (threshold switcher), NaN when no decision was
     evaluated; ``tick``: counted (non-gated) ticks since reset; ``warmup_tick``: position in
     the current warm-up (1-based, 0 outside it); ``lockout_ticks_left``: remaining lockout.
+
+    Switcher plugins (``switching/switchers``) may also set: ``target`` — the LOA to switch to
+    (None = the EMICS toggle); ``initiator`` — who the change is attributed to (None = the
+    switcher; a negotiated change won by the operator's offer is the operator's); ``rule`` — the
+    1-based rule a First-activation rule base triggered; ``explanation`` — the "why" text;
+    ``extra`` — further inputs/state for the "why" panel and the log (e.g. ``availability_deg``,
+    ``intent_max``, ``negotiation``).
     """
 
     switch: bool
@@ -26,7 +33,7 @@ class SwitchDecision:
     warming_up: bool
     locked: bool
     gated: bool
-    kind: Literal["emics", "threshold"] = "emics"
+    kind: str = "emics"
     tick: int = 0
     warmup_tick: int = 0
     warmup_ticks: int = 0
@@ -34,6 +41,11 @@ class SwitchDecision:
     threshold: float | None = None
     memberships: dict[str, dict[str, float]] = field(default_factory=dict)
     rule_activations: list[tuple[str, float]] = field(default_factory=list)
+    target: str | None = None
+    initiator: str | None = None
+    rule: int | None = None
+    explanation: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def evaluated(self) -> bool:
@@ -62,6 +74,8 @@ class SwitchDecision:
         if self.warming_up:
             return (f"warming up (tick {self.warmup_tick} of {self.warmup_ticks}): "
                     f"goal-directed motion error {e}")
+        if self.explanation is not None:
+            return self.explanation
         if self.kind == "threshold":
             rel = ">" if self.switch else "<="
             return f"filtered error {e} {rel} threshold {self.threshold or math.nan:.3f} m/s"

@@ -17,16 +17,20 @@ Operator switches do not touch any of this (:meth:`notify_operator_switch` is a 
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import TYPE_CHECKING, Any
 
 from ocu_server.switching.config import _FilterConfig
 from ocu_server.switching.decision import SwitchDecision
+
+if TYPE_CHECKING:
+    from ocu_server.switching.loa import Loa
+    from ocu_server.switching.switchers.base import SwitcherInput
 
 
 class FilteredSwitcher:
     """Base class: subclasses implement :meth:`_decide`."""
 
-    kind: Literal["emics", "threshold"] = "emics"
+    kind: str = "emics"
 
     def __init__(self, config: _FilterConfig) -> None:
         self.config = config
@@ -69,6 +73,31 @@ class FilteredSwitcher:
         """Hook for an operator-initiated LOA change. Deliberately does nothing: per EMICS.md
         operator switches neither reset the filter nor start a lockout."""
         return None
+
+    # -- the plugin protocol (switching/switchers/base.py) ----------------------------------
+    @property
+    def rate_hz(self) -> float:
+        return self.config.rate_hz
+
+    def step(self, inp: SwitcherInput) -> SwitchDecision:
+        """One tick of the common switcher protocol (uses the inputs EMICS needs)."""
+        return self.update(inp.expert_v, inp.cmd_v, inp.goal_active)
+
+    def operator_request(self, loa: Loa, t: float) -> bool:
+        """An operator's LOA request: False = not handled here (it goes to the mux)."""
+        return False
+
+    def on_operator_stop(self, t: float) -> None:
+        """The operator pressed STOP (nothing to cancel here)."""
+        return None
+
+    def status(self) -> dict[str, Any] | None:
+        """Extra state for the OCU (None: nothing beyond the decision)."""
+        return None
+
+    def take_events(self) -> list[tuple[str, dict[str, Any]]]:
+        """Switcher events since the last call (type, data)."""
+        return []
 
     # -- tick ----------------------------------------------------------------------------
     def update(self, expert_v: float, cmd_v: float, goal_active: bool) -> SwitchDecision:

@@ -10,13 +10,17 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ocu_server.intent.availability import OperatorStateConfig
+from ocu_server.intent.boir import BoirConfig
 from ocu_server.nav.localization import ParticleFilterConfig
 from ocu_server.nav.navigator import NavigatorConfig, autonomy_config, expert_config
 from ocu_server.sim.laser import LaserConfig
 from ocu_server.sim.limits import RobotLimits
 from ocu_server.switching import ControlMode, EmicsConfig, ThresholdConfig
+from ocu_server.switching.switchers import CaConfig, HierConfig, NemicsConfig
 
-SwitcherKind = Literal["fuzzy", "threshold", "none"]
+#: The registered switchers (``switching/switchers``) plus ``none``; a test keeps them in step.
+SwitcherKind = Literal["fuzzy", "threshold", "ca", "hier", "nemics", "none"]
 LocalisationKind = Literal["amcl", "truth"]
 
 
@@ -47,6 +51,14 @@ class TrialConfig(BaseModel):
     expert: NavigatorConfig = Field(default_factory=expert_config)
     emics: EmicsConfig = Field(default_factory=EmicsConfig)
     threshold: ThresholdConfig = Field(default_factory=ThresholdConfig)
+    ca: CaConfig = Field(default_factory=CaConfig)
+    hier: HierConfig = Field(default_factory=HierConfig)
+    nemics: NemicsConfig = Field(default_factory=NemicsConfig)
+    operator_state: OperatorStateConfig = Field(
+        default_factory=OperatorStateConfig,
+        description="cognitive availability signal (intent/availability.py)")
+    intent: BoirConfig = Field(default_factory=BoirConfig,
+                               description="BOIR intent recognition (intent/boir.py)")
     laser_noise: bool = Field(default=True, description="enable the arena's laser-noise regions")
     weak_comms: bool = Field(default=True, description="enable the arena's weak-comms regions")
     deadman_s: float | None = Field(
@@ -62,7 +74,11 @@ class TrialConfig(BaseModel):
     @model_validator(mode="after")
     def _rates_divide(self) -> TrialConfig:
         rates = {"nav_rate_hz": self.nav_rate_hz, "laser.rate_hz": self.laser.rate_hz,
-                 "emics.rate_hz": self.emics.rate_hz, "threshold.rate_hz": self.threshold.rate_hz}
+                 "emics.rate_hz": self.emics.rate_hz, "threshold.rate_hz": self.threshold.rate_hz,
+                 "ca.rate_hz": self.ca.rate_hz, "hier.rate_hz": self.hier.rate_hz,
+                 "nemics.rate_hz": self.nemics.rate_hz,
+                 "operator_state.rate_hz": self.operator_state.rate_hz,
+                 "intent.rate_hz": self.intent.rate_hz}
         for name, hz in rates.items():
             if not _divides(self.sim_rate_hz, hz):
                 raise ValueError(f"{name}={hz} must divide sim_rate_hz={self.sim_rate_hz} "

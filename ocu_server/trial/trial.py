@@ -12,7 +12,8 @@ Order of one tick (dt = 1 / sim_rate_hz), at simulated time t (before the tick):
   4. navigation at the controller rate: the robot's own Navigator (on its estimate and noisy
      scan) while it is in control, the expert (static map, true pose, true velocity) always
      while it has a goal;
-  5. the switcher at its rate (EMICS or threshold), which may toggle the LOA;
+  5. operator state (cognitive availability) and intent (BOIR) at their rates, then the
+     switcher at its rate (any plugin of ``switching/switchers``), which may change the LOA;
   6. the LOA multiplexer picks the command (zero on the tick of an LOA change);
   7. the robot body moves under that command (collisions counted per contact episode);
   8. regions (noise, tasks, comms), route progress and the clock advance.
@@ -28,6 +29,8 @@ import numpy as np
 
 from ocu_server.arena import Arena
 from ocu_server.geometry import ZERO_TWIST, Pose2D, Twist2D
+from ocu_server.intent.availability import OperatorStateTracker
+from ocu_server.intent.boir import Goal, IntentEstimator
 from ocu_server.nav.localization import ParticleFilter
 from ocu_server.nav.navigator import Navigator
 from ocu_server.sim.clock import SimClock
@@ -37,15 +40,8 @@ from ocu_server.sim.kinematics import DiffDrive, RobotState
 from ocu_server.sim.laser import Laser
 from ocu_server.sim.noise import LaserNoise, NoiseRegionTracker
 from ocu_server.sim.odometry import Odometry
-from ocu_server.switching import (
-    Emics,
-    Initiator,
-    Loa,
-    LoaChange,
-    LoaMux,
-    SwitchDecision,
-    ThresholdSwitcher,
-)
+from ocu_server.switching import Initiator, Loa, LoaChange, LoaMux, SwitchDecision
+from ocu_server.switching.switchers import REGISTRY, Switcher, SwitcherInput, build_switcher
 from ocu_server.tasks.prompts import TaskManager
 from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.types import NO_INPUT, Event, OperatorInput, ScanSnapshot, TrialState
@@ -61,7 +57,22 @@ def decision_dict(d: SwitchDecision) -> dict[str, Any]:
             "threshold": d.threshold, "lockout_ticks_left": d.lockout_ticks_left,
             "memberships": d.memberships,
             "rule_activations": [[rule, act] for rule, act in d.rule_activations],
-            "reason": d.reason()}
+            "reason": d.reason(), **_plugin_fields(d)}
+
+
+def _plugin_fields(d: SwitchDecision) -> dict[str, Any]:
+    """Fields only switcher plugins set (absent for EMICS/threshold, whose logs stay as they
+    were)."""
+    out: dict[str, Any] = {}
+    if d.rule is not None:
+        out["rule"] = d.rule
+    if d.target is not None:
+        out["target"] = d.target
+    if d.initiator is not None:
+        out["initiator"] = d.initiator
+    if d.extra:
+        out["extra"] = d.extra
+    return out
 
 
 def loa_change_dict(c: LoaChange) -> dict[str, Any]:
@@ -119,11 +130,24 @@ class Trial:
 
         self.autonomy = Navigator(arena.static_map, cfg.autonomy)
         self.expert = Navigator(arena.static_map, cfg.expert)
-        self.switcher: Emics | ThresholdSwitcher | None = None
-        if cfg.switcher == "fuzzy":
-            self.switcher = Emics(cfg.emics)
-        elif cfg.switcher == "threshold":
-            self.switcher = ThresholdSwitcher(cfg.threshold)
+        self.switcher: Switcher | None = None
+        spec = REGISTRY.get(cfg.switcher)
+        if spec is not None:
+            self.switcher = build_switcher(spec.name, getattr(cfg, spec.config_field))
+        self.operator_state = OperatorStateTracker(cfg.operator_state)
+        self._opstate_every = round(cfg.sim_rate_hz / cfg.operator_state.rate_hz)
+        self._opstate_last: tuple[bool, str] = (True, "ocu")
+        self.intent: IntentEstimator | None = None
+        use_intent = cfg.intent.enabled
+        if use_intent is None:
+            use_intent = spec is not None and spec.uses_intent
+        if use_intent:
+            goals = [Goal(n, p.x, p.y) for n, p in sc.waypoints.items()]
+            goals += [Goal(n, p.x, p.y) for n, p in sc.intent_goals.items()
+                      if n not in sc.waypoints]
+            if goals:
+                self.intent = IntentEstimator(goals, self.expert.static_costmap, cfg.intent)
+        self._intent_every = round(cfg.sim_rate_hz / cfg.intent.rate_hz)
         initial = Loa(cfg.initial_loa) if cfg.initial_loa is not None else None
         self.mux = LoaMux(cfg.mode, initial)
         self.tasks = TaskManager()
@@ -151,7 +175,7 @@ class Trial:
         # Ticks per sub-rate (validated to be whole by TrialConfig).
         self._nav_every = round(cfg.sim_rate_hz / cfg.nav_rate_hz)
         self._laser_every = round(cfg.sim_rate_hz / cfg.laser.rate_hz)
-        sw_rate = cfg.emics.rate_hz if cfg.switcher != "threshold" else cfg.threshold.rate_hz
+        sw_rate = self.switcher.rate_hz if self.switcher is not None else cfg.emics.rate_hz
         self._switch_every = round(cfg.sim_rate_hz / sw_rate)
 
         # Route progress and metrics.
@@ -209,6 +233,10 @@ class Trial:
         self._localise(state.pose)
         if tick % self._nav_every == 0:
             self._navigate(t, state)
+        if tick % self._opstate_every == 0:
+            self._update_operator_state(t)
+        if self.intent is not None and tick % self._intent_every == 0:
+            self._update_intent(t)
         if self.switcher is not None and tick % self._switch_every == 0:
             self._run_switcher(t)
 
@@ -266,6 +294,13 @@ class Trial:
         return [x for x in self._comms.receive(t) if isinstance(x, OperatorInput)]
 
     def _apply_input(self, t: float, inp: OperatorInput) -> None:
+        if inp.operator_state is not None:
+            try:
+                self.operator_state.receive(t, inp.operator_state)
+            except ValueError as exc:
+                self._emit(t, "input_rejected", reason=f"operator_state: {exc}")
+        if inp.negotiation is not None:
+            self.answer_negotiation(t, inp.negotiation)
         if inp.loa is not None:
             self.request_loa(t, inp.loa, Initiator.OPERATOR)
         if inp.cancel_goal:
@@ -311,7 +346,18 @@ class Trial:
             self._emit(t, "loa_refused", requested=loa, initiator=initiator.value,
                        reason=f"unknown LOA {loa!r}")
             return False
+        sw = self.switcher
+        if (sw is not None and initiator is Initiator.OPERATOR and target is not Loa.STOP
+                and self.mux.policy.switcher_enabled and target in self.mux.policy.operator_loas
+                and sw.operator_request(target, t)):
+            # A negotiating switcher took the request as an offer (NEMICS).
+            self._switcher_events(t)
+            return True
         outcome = self.mux.request(target, initiator, t)
+        if sw is not None and target is Loa.STOP and initiator is Initiator.OPERATOR:
+            # STOP is always immediate and cancels any negotiation in progress.
+            sw.on_operator_stop(t)
+            self._switcher_events(t)
         if isinstance(outcome, LoaChange):
             self._on_loa_change(outcome)
             return True
@@ -319,11 +365,30 @@ class Trial:
                    reason=outcome.reason)
         return False
 
+    def answer_negotiation(self, t: float, answer: str) -> bool:
+        """The operator's answer to the switcher's standing offer: ``accept`` = press the
+        offered LOA, ``refuse`` = press the current one (NEMICS semantics)."""
+        st = self.switcher.status() if self.switcher is not None else None
+        offer = st.get("ai_offer") if st else None
+        if answer not in ("accept", "refuse") or offer is None or st is None \
+                or st.get("phase") != "active":
+            self._emit(t, "negotiation_refused", answer=answer,
+                       reason="no offer to answer" if answer in ("accept", "refuse")
+                       else f"unknown answer {answer!r} (accept or refuse)")
+            return False
+        loa = offer if answer == "accept" else self.mux.loa.value
+        return self.request_loa(t, loa, Initiator.OPERATOR)
+
     def set_goal(self, t: float, goal: Pose2D) -> str:
         """Give the robot (and the expert) a new goal; returns the goal status."""
         if not _finite(goal.x, goal.y, goal.theta):
             self._emit(t, "goal_status", status="rejected", reason="goal is not finite")
             return "rejected"
+        if self.intent is not None:
+            clicked = self.intent.on_goal_click(goal.x, goal.y)
+            if clicked is not None:
+                self._emit(t, "intent", airm=self.intent.goals[clicked].name,
+                           **self.intent.to_dict())
         self._goal = goal
         self.autonomy.set_goal(goal, self._estimate)
         self.expert.set_goal(goal, self.body.state.pose)
@@ -438,14 +503,42 @@ class Trial:
         assert self.switcher is not None
         expert_v = self._expert_cmd.v if self._expert_cmd is not None else 0.0
         cmd_v = self._cmd.v
-        decision = self.switcher.update(expert_v, cmd_v, self.goal_active)
+        inp = SwitcherInput(t, expert_v, cmd_v, self.goal_active, self.mux.loa,
+                            self.operator_state.availability_deg,
+                            self.intent.m if self.intent is not None else 0.0,
+                            self.mux.policy.switcher_enabled)
+        decision = self.switcher.step(inp)
         self._decision = decision
         self._error = decision.error
         self._error_ema = decision.error_ema
+        self._switcher_events(t)
         if decision.switch and self.mux.policy.switcher_enabled:
-            change = self.mux.switcher_toggle(t, decision)
+            if decision.target is None:
+                change = self.mux.switcher_toggle(t, decision)
+            else:
+                change = self.mux.request(decision.target, decision.initiator or Initiator.EMICS,
+                                          t, decision)
             if isinstance(change, LoaChange):
                 self._on_loa_change(change)
+
+    def _switcher_events(self, t: float) -> None:
+        if self.switcher is not None:
+            for type_, data in self.switcher.take_events():
+                self._emit(t, type_, **data)
+
+    def _update_operator_state(self, t: float) -> None:
+        tracker = self.operator_state
+        tracker.update(t, self.tasks.current is not None)
+        key = (tracker.available, tracker.focus)
+        if key != self._opstate_last:
+            self._opstate_last = key
+            self._emit(t, "operator_state", **tracker.to_dict())
+
+    def _update_intent(self, t: float) -> None:
+        assert self.intent is not None
+        self.intent.update(self._estimate)
+        if self.intent.updates % self.config.intent.log_every == 0:
+            self._emit(t, "intent", **self.intent.to_dict())
 
     def _update_regions(self, t: float) -> None:
         pose = self.body.state.pose
@@ -519,7 +612,10 @@ class Trial:
             switcher=None if d is None else decision_dict(d), collisions=self.body.collisions,
             in_contact=self.body.in_contact, active_regions=self._active_regions,
             noise_active=self._noise_active, comms=self._comms_params,
-            route_index=self.route_index, completed=self.completed)
+            route_index=self.route_index, completed=self.completed,
+            operator_state=self.operator_state.to_dict(),
+            intent=None if self.intent is None else self.intent.to_dict(),
+            negotiation=None if self.switcher is None else self.switcher.status())
 
     def summary(self) -> dict[str, Any]:
         """Metrics of the trial so far (JSON-ready)."""

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ocu_server.geometry import Pose2D, Twist2D
+from ocu_server.intent.availability import OperatorStateSample
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,6 +30,10 @@ class OperatorInput:
     cancel_goal: bool = False
     loa: str | None = None
     task_answer: dict[str, Any] | None = None
+    operator_state: OperatorStateSample | None = None
+    """Where the operator's attention is (browser focus/visibility/idle, or a simulated one)."""
+    negotiation: str | None = None
+    """An answer to the switcher's offer: ``accept`` or ``refuse`` (NEMICS)."""
 
 
 NO_INPUT = OperatorInput()
@@ -40,7 +45,10 @@ class Event:
 
     ``type`` is one of: ``loa_changed``, ``loa_refused``, ``goal_status``, ``collision``,
     ``noise``, ``region``, ``deadman``, ``comms``, ``task_prompt``, ``task_answer``,
-    ``input_clamped``, ``trial_end``.
+    ``input_clamped``, ``trial_end``; switchers add ``operator_state`` (availability class or
+    focus changed), ``intent`` (BOIR posterior, every ``intent.log_every`` updates and on an
+    AIRM click) and ``negotiation`` (NEMICS: ``phase`` offer / offer_lost / started / agreed /
+    cancelled).
     """
 
     t: float
@@ -91,3 +99,6 @@ class TrialState:
     comms: dict[str, float] | None    # weak-comms parameters where the robot is, else None
     route_index: int                  # index of the next route waypoint
     completed: bool
+    operator_state: dict[str, Any] | None = None  # cognitive availability (intent/availability)
+    intent: dict[str, Any] | None = None          # BOIR posterior over candidate goals
+    negotiation: dict[str, Any] | None = None     # the switcher's status (NEMICS tiles)
