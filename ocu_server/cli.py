@@ -25,6 +25,7 @@ def _fail(msg: str) -> NoReturn:
 
 # -- run --------------------------------------------------------------------------------------
 def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from ocu_server.switching.switchers import SWITCHER_NAMES
     from ocu_server.trial.runner import OPERATOR_KINDS
 
     p = sub.add_parser("run", help="run one trial headless, as fast as the CPU allows",
@@ -36,8 +37,9 @@ def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="control mode (default: autonomy)")
     p.add_argument("--operator", default="waypoints", choices=OPERATOR_KINDS,
                    help="simulated operator (default: waypoints)")
-    p.add_argument("--switcher", default="fuzzy", choices=["fuzzy", "threshold", "none"],
-                   help="LOA switcher used in mi/ri (default: fuzzy EMICS)")
+    p.add_argument("--switcher", default="fuzzy", choices=list(SWITCHER_NAMES),
+                   help="LOA switcher used in mi/ri (default: fuzzy EMICS; ca, hier, nemics: "
+                        "the lab's successors, see docs/switchers.md)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--max-time", type=float, default=900.0, metavar="S",
                    help="simulated time limit in seconds (default 900)")

@@ -85,7 +85,7 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mode", default="mi", choices=list(get_args(ModeName)),
                         help="control mode of the default session")
     parser.add_argument("--switcher", default="fuzzy", choices=list(get_args(SwitcherName)),
-                        help="EMICS switcher of the default session")
+                        help="LOA switcher of the default session")
     parser.add_argument("--seed", type=int, default=0, help="seed of the default session")
     parser.add_argument("--rate", dest="sim_rate_hz", type=float, default=20.0,
                         help="simulation rate (Hz, default 20)")

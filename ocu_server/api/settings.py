@@ -9,7 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 ModeName = Literal["teleop", "autonomy", "hi", "mi", "ri"]
-SwitcherName = Literal["fuzzy", "threshold", "none"]
+SwitcherName = Literal["fuzzy", "threshold", "ca", "hier", "nemics", "none"]
 
 LOOPBACK_HOSTS = frozenset(("127.0.0.1", "localhost", "::1", "[::1]"))
 

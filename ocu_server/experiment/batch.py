@@ -43,6 +43,7 @@ from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
 from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import StudyDefinition
 from ocu_server.operators.base import Operator
+from ocu_server.operators.negotiation import with_negotiation
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.population import PopulationModel, participant_seed
 from ocu_server.trial.types import Event
@@ -158,7 +159,8 @@ def run_participant(db: str, study: str, code: str, params_json: str,
             seed = int(run.record.seed or 0)
             rng = np.random.default_rng(np.random.SeedSequence([seed, 0xBA7C]))
             op_rng, tlx_rng = rng.spawn(2)
-            op = _operator_for(operator, run.trial.arena, run.record, params, op_rng)
+            op = with_negotiation(_operator_for(operator, run.trial.arena, run.record, params,
+                                                op_rng), run.trial.config.switcher, seed)
             events: list[Event] = list(run.trial.events)
             while not run.done:
                 inp = op.act(run.trial.snapshot(), events)

@@ -26,6 +26,7 @@ from ocu_server.experiment.recorder import TrialRecorder
 from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import StudyDefinition
 from ocu_server.operators.base import Operator
+from ocu_server.operators.negotiation import with_negotiation
 from ocu_server.switching import ControlMode
 from ocu_server.tasks.floor_plan import placements_of, randomise_placements
 from ocu_server.tasks.prompts import attach_task_content
@@ -133,7 +134,8 @@ def run_headless(store: Store, trial_id: int,
     recording it; returns the finished trial record."""
     run = prepare_trial(store, trial_id, simulated=simulated, force=force,
                         config_override=config_override)
-    operator = operator_factory(run.trial.arena, run.record)
+    operator = with_negotiation(operator_factory(run.trial.arena, run.record),
+                                run.trial.config.switcher, int(run.record.seed or 0))
     events: list[Event] = list(run.trial.events)
     while not run.done:
         inp = operator.act(run.trial.snapshot(), events)

@@ -58,6 +58,9 @@ def run_trial(arena: Arena, config: TrialConfig, operator: Operator, seed: int,
     if max_time_s is not None:
         config = config.model_copy(update={"max_time_s": max_time_s})
     trial = Trial(arena, config, seed=seed)
+    from ocu_server.operators.negotiation import with_negotiation
+
+    operator = with_negotiation(operator, config.switcher, seed)
     wall0 = time.perf_counter()
     events: list[Event] = []
     inputs: list[OperatorInput] = []
