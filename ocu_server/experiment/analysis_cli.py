@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from ocu_server.experiment.cli import StudyCliError, handle_user_errors
+from ocu_server.switching.switchers import SWITCHER_NAMES
 
 __all__ = ["add_analysis_commands"]
 
@@ -143,7 +144,8 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
                    help="match window around an operator switch (s)")
     f.add_argument("--penalty", type=float, required=True, metavar="P",
                    help="cost of a prediction outside every window (s)")
-    f.add_argument("--switcher", choices=["fuzzy", "threshold"], default="fuzzy")
+    f.add_argument("--switcher", choices=[n for n in SWITCHER_NAMES if n != "none"],
+                   default="fuzzy", help="switcher whose parameters are fitted (any registered)")
     f.add_argument("--workers", type=int, default=1, metavar="W")
     f.add_argument("--out", default=None, metavar="FILE.png", help="default: fit_<STUDY>.png")
     f.add_argument("--json", action="store_true")

@@ -25,7 +25,7 @@ import itertools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +37,7 @@ from ocu_server.experiment.replay import (
     ReplayInputs,
     SwitcherConfig,
     logged_switch_times,
+    needs_intent,
     replay_inputs,
     run_switcher,
     switcher_config_of,
@@ -195,7 +196,7 @@ def fit_trials(trials: Sequence[FitTrial], grid: dict[str, list[float]], window:
                      float(cost[idx]), len(trials))
 
 
-def study_fit_trials(store: Store, study: str, switcher: Literal["fuzzy", "threshold"] = "fuzzy",
+def study_fit_trials(store: Store, study: str, switcher: str = "fuzzy",
                      modes: Iterable[str] = ("hi",)) -> list[FitTrial]:
     """The completed trials of ``study`` in the given control modes (default HI), with their
     operators' switch times."""
@@ -207,14 +208,15 @@ def study_fit_trials(store: Store, study: str, switcher: Literal["fuzzy", "thres
         if tr.config.get("mode") not in want:
             continue
         log = store.load_log(tr.id)
+        base = switcher_config_of(log, switcher)
         out.append(FitTrial(f"{tr.participant}/{tr.condition}#{tr.attempt}",
-                            replay_inputs(log), switcher_config_of(log, switcher),
+                            replay_inputs(log, intent=needs_intent(base)), base,
                             tuple(logged_switch_times(log, "operator"))))
     return out
 
 
 def fit_study(store: Store, study: str, grid: dict[str, list[float]], window: float,
-              penalty: float, switcher: Literal["fuzzy", "threshold"] = "fuzzy",
+              penalty: float, switcher: str = "fuzzy",
               executor: Executor | None = None) -> FitResult:
     """``ocu-sim fit``: the original procedure over the study's HI trials."""
     trials = study_fit_trials(store, study, switcher)

@@ -17,6 +17,18 @@ Row ``k`` is written with ``t = k / sim_rate_hz`` (s), the time the live switche
 ``loa_changed`` event with (rounded to 1e-9 s like the Trial's events). This needs a sample
 for EVERY simulation tick — the recorder's default (``sample_every = 1``); a log with gaps is
 refused (:class:`ReplayError`).
+
+The switcher plugins (``ca``, ``hier``, ``nemics``) read more (open loop, like the rest):
+
+- ``loa``: the LOA at the switcher stage of tick ``k``: the initial LOA with every logged
+  ``loa_changed`` applied that happened earlier, or at tick ``k`` without a switcher decision
+  (operator/system changes come from the inputs, before the switcher);
+- ``availability_deg``: the raw attention value is logged (``operator_state`` events, on every
+  change); the filter is re-run at the operator-state rate;
+- ``intent_max``: BOIR is re-run on the logged pose estimates (row ``k + 1``) and goal clicks
+  (``goal_status`` events) on the arena's static map (only when asked: it needs the arena);
+- operator offers (``negotiation`` events ``phase: offer, by: operator``) and operator STOPs are
+  fed to a negotiating switcher before its tick, as in the Trial.
 """
 
 from __future__ import annotations
@@ -29,12 +41,23 @@ import numpy.typing as npt
 
 from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.store import Store, TrialLog
+from ocu_server.intent.availability import AvailabilityFilter
 from ocu_server.switching import (
     Emics,
     EmicsConfig,
+    Loa,
     SwitchDecision,
     ThresholdConfig,
     ThresholdSwitcher,
+    policy_for,
+)
+from ocu_server.switching.switchers import (
+    REGISTRY,
+    CaConfig,
+    HierConfig,
+    NemicsConfig,
+    SwitcherInput,
+    build_switcher,
 )
 from ocu_server.trial.config import TrialConfig
 
@@ -44,14 +67,16 @@ __all__ = [
     "ReplayResult",
     "SwitcherConfig",
     "logged_switch_times",
+    "needs_intent",
     "replay_inputs",
     "replay_trial",
     "run_switcher",
     "switcher_config_of",
 ]
 
-SwitcherConfig = EmicsConfig | ThresholdConfig
+SwitcherConfig = EmicsConfig | ThresholdConfig | CaConfig | HierConfig | NemicsConfig
 F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
 
 
 class ReplayError(StudyError):
@@ -74,6 +99,12 @@ class ReplayInputs:
     goal_active: npt.NDArray[np.bool_]
     sim_rate_hz: float
     nav_rate_hz: float
+    #: plugin inputs per simulation tick (see the module docstring); None = not rebuilt
+    loa: I64 | None = None
+    availability_deg: F64 | None = None
+    intent_max: F64 | None = None
+    #: (tick, LOA name) of the operator's LOA requests (offers to a negotiating switcher)
+    operator_requests: tuple[tuple[int, str], ...] = ()
 
     def at_rate(self, rate_hz: float) -> tuple[F64, F64, F64, npt.NDArray[np.bool_]]:
         """The inputs at the ticks of a switcher running at ``rate_hz`` (t, expert, cmd, goal)."""
@@ -94,8 +125,9 @@ class ReplayResult:
     decisions: list[SwitchDecision] = field(default_factory=list)
 
 
-def replay_inputs(log: TrialLog) -> ReplayInputs:
-    """Rebuild the switcher's per-tick inputs from a trial log (see the module docstring)."""
+def replay_inputs(log: TrialLog, intent: bool = False) -> ReplayInputs:
+    """Rebuild the switcher's per-tick inputs from a trial log (see the module docstring);
+    ``intent``: also re-run BOIR (needs the arena)."""
     cfg = TrialConfig.model_validate(log.trial.config or {})
     s = log.samples
     ticks = s["tick"]
@@ -111,8 +143,90 @@ def replay_inputs(log: TrialLog) -> ReplayInputs:
     goal = ~np.isnan(expert_raw)
     expert = np.where(goal, expert_raw, 0.0)
     t: F64 = np.round(np.concatenate(([0.0], s["t"][:-1])), 9).astype(np.float64)
+    loa, requests = _loa_per_tick(log, cfg, t)
     return ReplayInputs(t, expert.astype(np.float64), cmd.astype(np.float64), goal,
-                        cfg.sim_rate_hz, cfg.nav_rate_hz)
+                        cfg.sim_rate_hz, cfg.nav_rate_hz, loa=loa,
+                        availability_deg=_availability_per_tick(log, cfg, t),
+                        intent_max=_intent_per_tick(log, cfg, t) if intent else None,
+                        operator_requests=requests)
+
+
+def _tick_of(t_event: float, sim_rate_hz: float) -> int:
+    return round(float(t_event) * sim_rate_hz)
+
+
+def _loa_per_tick(log: TrialLog, cfg: TrialConfig, t: F64
+                  ) -> tuple[I64, tuple[tuple[int, str], ...]]:
+    n = len(t)
+    initial = Loa(cfg.initial_loa) if cfg.initial_loa is not None else \
+        policy_for(cfg.mode).initial_loa
+    codes = np.full(n, initial.code, dtype=np.int64)
+    requests: list[tuple[int, str]] = []
+    for e in log.events:
+        if e["type"] == "loa_changed":
+            k = _tick_of(e["t"], cfg.sim_rate_hz)
+            by_switcher = "decision" in e
+            start = k + 1 if by_switcher else k
+            if 0 <= start < n:
+                codes[start:] = Loa(e["new"]).code
+            if e.get("initiator") == "operator" and not by_switcher and e["new"] == "stop":
+                requests.append((k, "stop"))
+        elif e["type"] == "negotiation" and e.get("phase") in ("offer", "offer_lost") \
+                and e.get("by") == "operator":
+            requests.append((_tick_of(e["t"], cfg.sim_rate_hz), str(e["loa"])))
+    requests.sort(key=lambda r: r[0])
+    return codes, tuple(requests)
+
+
+def _availability_per_tick(log: TrialLog, cfg: TrialConfig, t: F64) -> F64:
+    oc = cfg.operator_state
+    every = round(cfg.sim_rate_hz / oc.rate_hz)
+    changes = sorted((_tick_of(e["t"], cfg.sim_rate_hz), float(e["raw_deg"]))
+                     for e in log.events if e["type"] == "operator_state" and "raw_deg" in e)
+    out = np.zeros(len(t))
+    filt = AvailabilityFilter(oc.warmup_samples, oc.ema)
+    raw, j, value = oc.attending_deg, 0, 0.0
+    for k in range(len(t)):
+        if k % every == 0:
+            while j < len(changes) and changes[j][0] <= k:
+                raw = changes[j][1]
+                j += 1
+            value = filt.update(raw)
+        out[k] = value
+    return out
+
+
+def _intent_per_tick(log: TrialLog, cfg: TrialConfig, t: F64) -> F64:
+    from ocu_server.arena import load_arena
+    from ocu_server.geometry import Pose2D
+    from ocu_server.intent.boir import Goal, IntentEstimator
+    from ocu_server.nav.costmap import StaticCostmap
+
+    arena = load_arena(log.trial.arena)
+    sc = arena.scenario
+    goals = [Goal(n, p.x, p.y) for n, p in sc.waypoints.items()]
+    goals += [Goal(n, p.x, p.y) for n, p in sc.intent_goals.items() if n not in sc.waypoints]
+    out = np.zeros(len(t))
+    if not goals:
+        return out
+    est = IntentEstimator(goals, StaticCostmap.from_map(arena.static_map, cfg.expert.costmap),
+                          cfg.intent)
+    clicks = sorted((_tick_of(e["t"], cfg.sim_rate_hz), e["goal"]["x"], e["goal"]["y"])
+                    for e in log.events if e["type"] == "goal_status" and e.get("goal")
+                    and e.get("status") != "rejected")
+    every = round(cfg.sim_rate_hz / cfg.intent.rate_hz)
+    s = log.samples
+    j, m = 0, 0.0
+    for k in range(len(t)):
+        while j < len(clicks) and clicks[j][0] <= k:
+            est.on_goal_click(float(clicks[j][1]), float(clicks[j][2]))
+            j += 1
+        if k % every == 0 and k < len(s["est_x"]):
+            est.update(Pose2D(float(s["est_x"][k]), float(s["est_y"][k]),
+                              float(s["est_theta"][k])))
+            m = est.m
+        out[k] = m
+    return out
 
 
 def switcher_config_of(log: TrialLog, kind: str | None = None) -> SwitcherConfig:
@@ -120,14 +234,29 @@ def switcher_config_of(log: TrialLog, kind: str | None = None) -> SwitcherConfig
     without one gives the default EMICS configuration it carried)."""
     cfg = TrialConfig.model_validate(log.trial.config or {})
     k = kind or cfg.switcher
-    return cfg.threshold if k == "threshold" else cfg.emics
+    if k in REGISTRY:
+        conf: SwitcherConfig = getattr(cfg, REGISTRY[k].config_field)
+        return conf
+    return cfg.emics
+
+
+def _kind_of(config: SwitcherConfig) -> str:
+    for name, spec in REGISTRY.items():
+        if type(config) is spec.config_type:
+            return name
+    raise ReplayError(f"no registered switcher takes a {type(config).__name__}")
 
 
 def run_switcher(inputs: ReplayInputs, config: SwitcherConfig, keep_decisions: bool = True
                  ) -> ReplayResult:
     """Feed ``inputs`` through a fresh switcher built from ``config``."""
-    sw: Emics | ThresholdSwitcher = (ThresholdSwitcher(config)
-                                     if isinstance(config, ThresholdConfig) else Emics(config))
+    sw: Emics | ThresholdSwitcher
+    if type(config) is ThresholdConfig:
+        sw = ThresholdSwitcher(config)
+    elif type(config) is EmicsConfig:
+        sw = Emics(config)
+    else:
+        return _run_plugin(inputs, config, keep_decisions)
     t, ev, cv, ga = inputs.at_rate(config.rate_hz)
     times: list[float] = []
     decisions: list[SwitchDecision] = []
@@ -141,13 +270,57 @@ def run_switcher(inputs: ReplayInputs, config: SwitcherConfig, keep_decisions: b
     return ReplayResult(times, decisions)
 
 
+def _run_plugin(inputs: ReplayInputs, config: SwitcherConfig, keep_decisions: bool
+                ) -> ReplayResult:
+    kind = _kind_of(config)
+    spec = REGISTRY[kind]
+    if spec.uses_intent and inputs.intent_max is None:
+        raise ReplayError(f"switcher {kind!r} needs the intent input: "
+                          "replay_inputs(log, intent=True)")
+    sw = build_switcher(kind, config)
+    every = round(inputs.sim_rate_hz / config.rate_hz)
+    t, ev, cv, ga = inputs.at_rate(config.rate_hz)
+    n = len(inputs.t)
+    loa = inputs.loa if inputs.loa is not None else np.full(n, 1, dtype=np.int64)
+    avail = inputs.availability_deg if inputs.availability_deg is not None else np.zeros(n)
+    intent = inputs.intent_max if inputs.intent_max is not None else np.zeros(n)
+    requests = list(inputs.operator_requests)
+    times: list[float] = []
+    decisions: list[SwitchDecision] = []
+    j = 0
+    for i in range(len(t)):
+        k = i * every
+        current = Loa.from_code(int(loa[k]))
+        while j < len(requests) and requests[j][0] <= k:
+            req = Loa(requests[j][1])
+            if req is Loa.STOP:
+                sw.on_operator_stop(float(inputs.t[requests[j][0]]))
+            else:
+                sw.operator_request(req, float(inputs.t[requests[j][0]]))
+            j += 1
+        d = sw.step(SwitcherInput(float(t[i]), float(ev[i]), float(cv[i]), bool(ga[i]), current,
+                                  float(avail[k]), float(intent[k])))
+        sw.take_events()
+        if d.switch:
+            times.append(float(t[i]))
+        if keep_decisions:
+            decisions.append(d)
+    return ReplayResult(times, decisions)
+
+
 def replay_trial(store: Store, trial_id: int, switcher_config: SwitcherConfig | None = None,
                  keep_decisions: bool = True) -> ReplayResult:
     """Replay trial ``trial_id``'s logged inputs through ``switcher_config`` (None = the
     trial's own switcher configuration)."""
     log = store.load_log(trial_id)
     config = switcher_config if switcher_config is not None else switcher_config_of(log)
-    return run_switcher(replay_inputs(log), config, keep_decisions)
+    return run_switcher(replay_inputs(log, intent=needs_intent(config)), config, keep_decisions)
+
+
+def needs_intent(config: SwitcherConfig) -> bool:
+    """Whether the switcher of ``config`` reads the intent input (replay must re-run BOIR)."""
+    return type(config) not in (EmicsConfig, ThresholdConfig) and \
+        REGISTRY[_kind_of(config)].uses_intent
 
 
 def logged_switch_times(log: TrialLog | Any, initiator: str = "emics") -> list[float]:

@@ -136,7 +136,8 @@ class Trial:
             self.switcher = build_switcher(spec.name, getattr(cfg, spec.config_field))
         self.operator_state = OperatorStateTracker(cfg.operator_state)
         self._opstate_every = round(cfg.sim_rate_hz / cfg.operator_state.rate_hz)
-        self._opstate_last: tuple[bool, str] = (True, "ocu")
+        self._opstate_last: tuple[bool, str, float] = (True, "ocu",
+                                                        cfg.operator_state.attending_deg)
         self.intent: IntentEstimator | None = None
         use_intent = cfg.intent.enabled
         if use_intent is None:
@@ -529,7 +530,9 @@ class Trial:
     def _update_operator_state(self, t: float) -> None:
         tracker = self.operator_state
         tracker.update(t, self.tasks.current is not None)
-        key = (tracker.available, tracker.focus)
+        # Logged whenever the raw value, the focus or the class changes: the replay rebuilds
+        # the filtered signal from these events exactly.
+        key = (tracker.available, tracker.focus, tracker.raw_deg)
         if key != self._opstate_last:
             self._opstate_last = key
             self._emit(t, "operator_state", **tracker.to_dict())
