@@ -182,9 +182,12 @@ def camera_off_route(route: Any) -> None:
 
 
 def open_ocu(browser: Any, server: LiveServer, *, arena: str = "training", mode: str = "mi",
-             camera: bool = False, join: bool = True) -> OcuPage:
+             camera: bool = False, join: bool = True, switcher: str | None = None) -> OcuPage:
     """A new browser context and page on a new session; joined unless ``join`` is False."""
-    sid = server.create_session(arena=arena, mode=mode)
+    body: dict[str, Any] = {"arena": arena, "mode": mode}
+    if switcher is not None:
+        body["switcher"] = switcher
+    sid = server.create_session(**body)
     ctx = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
     ctx.add_init_script(INIT_SCRIPT)
     page = ctx.new_page()

@@ -138,6 +138,8 @@ def state_message(s: TrialState, scan: ScanMsg | None, path: PathMsg | None,
         collisions=int(s.collisions), in_contact=bool(s.in_contact),
         active_regions=list(s.active_regions), noise_active=bool(s.noise_active), comms=comms,
         route_index=int(s.route_index), completed=bool(s.completed), ack=ack,
+        operator_state=switcher_json(s.operator_state), intent=switcher_json(s.intent),
+        negotiation=switcher_json(s.negotiation),
     )
 
 

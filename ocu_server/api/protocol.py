@@ -133,6 +133,10 @@ class StateMessage(_Msg):
     route_index: int
     completed: bool
     ack: int | None
+    # Switcher plugins (docs/switchers.md): cognitive availability, BOIR intent, negotiation.
+    operator_state: dict[str, Any] | None = None
+    intent: dict[str, Any] | None = None
+    negotiation: dict[str, Any] | None = None
 
 
 class HelloMessage(_Msg):
@@ -311,15 +315,38 @@ class TakeOverCommand(_Msg):
     type: Literal["take_over"] = "take_over"
 
 
+class OperatorStateCommand(_Msg):
+    """Where the operator's attention is (the browser's stand-in for a head-pose camera):
+    ``focus`` ``ocu`` | ``task`` (secondary-task panel) | ``other``; ``visible`` = page
+    visibility; ``idle_s`` = time since the last key/pointer/gamepad input (s, >= 0)."""
+
+    type: Literal["operator_state"] = "operator_state"
+    focus: Literal["ocu", "task", "other"]
+    visible: bool
+    idle_s: Annotated[float, Field(ge=0.0, le=86400.0, allow_inf_nan=False)]
+    seq: ClientSeq | None = None
+
+
+class NegotiationCommand(_Msg):
+    """Answer to the switcher's standing offer (NEMICS): ``accept`` or ``refuse``. An offer of
+    one's own is an ordinary ``loa`` message."""
+
+    type: Literal["negotiation"] = "negotiation"
+    answer: Literal["accept", "refuse"]
+    seq: ClientSeq | None = None
+
+
 ClientMessage = Annotated[
     TeleopCommand | GoalCommand | CancelGoalCommand | LoaCommand | PingCommand
-    | TaskAnswerCommand | TakeOverCommand,
+    | TaskAnswerCommand | TakeOverCommand | OperatorStateCommand | NegotiationCommand,
     Field(discriminator="type"),
 ]
 CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
 CLIENT_TYPES = frozenset(
-    ("teleop", "goal", "cancel_goal", "loa", "ping", "task_answer", "take_over"))
-DRIVER_ONLY = frozenset(("teleop", "goal", "cancel_goal", "loa", "task_answer"))
+    ("teleop", "goal", "cancel_goal", "loa", "ping", "task_answer", "take_over",
+     "operator_state", "negotiation"))
+DRIVER_ONLY = frozenset(("teleop", "goal", "cancel_goal", "loa", "task_answer",
+                         "operator_state", "negotiation"))
 
 
 class ProtocolError(Exception):

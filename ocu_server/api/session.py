@@ -42,6 +42,8 @@ from ocu_server.api.protocol import (
     HelloMessage,
     LimitsMsg,
     LoaCommand,
+    NegotiationCommand,
+    OperatorStateCommand,
     PathMsg,
     PingCommand,
     PongMessage,
@@ -56,6 +58,7 @@ from ocu_server.api.protocol import (
 from ocu_server.api.settings import ServerSettings
 from ocu_server.api.timing import TickStats
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.intent.availability import OperatorStateSample
 from ocu_server.trial import Trial
 from ocu_server.trial.types import Event, OperatorInput, TrialState
 
@@ -165,6 +168,7 @@ class _Pending:
     def __init__(self) -> None:
         self.teleop: Twist2D | None = None
         self.teleop_ref: int | None = None
+        self.operator_state: OperatorStateSample | None = None  # continuous: latest wins
         self.actions: deque[_Action] = deque()
 
     def take(self) -> tuple[OperatorInput, _Action | None, int | None]:
@@ -172,11 +176,13 @@ class _Pending:
         action = self.actions.popleft() if self.actions else None
         teleop, ref = self.teleop, self.teleop_ref
         self.teleop = self.teleop_ref = None
+        opstate, self.operator_state = self.operator_state, None
         if action is None:
-            return OperatorInput(teleop=teleop), None, ref
+            return OperatorInput(teleop=teleop, operator_state=opstate), None, ref
         a = action.inp
         inp = OperatorInput(teleop=teleop, goal=a.goal, cancel_goal=a.cancel_goal, loa=a.loa,
-                            task_answer=a.task_answer)
+                            task_answer=a.task_answer, operator_state=opstate,
+                            negotiation=a.negotiation)
         refs = [r for r in (ref, action.ref) if r is not None]
         return inp, action, max(refs) if refs else None
 
@@ -454,6 +460,10 @@ class Session:
             action = OperatorInput(loa=msg.loa)
         elif isinstance(msg, TaskAnswerCommand):
             action = OperatorInput(task_answer=msg.answer)
+        elif isinstance(msg, OperatorStateCommand):
+            p.operator_state = OperatorStateSample(msg.focus, msg.visible, msg.idle_s, "browser")
+        elif isinstance(msg, NegotiationCommand):
+            action = OperatorInput(negotiation=msg.answer)
         if action is not None:
             p.actions.append(_Action(action, c.id, ref))
         return replies

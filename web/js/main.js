@@ -8,6 +8,8 @@ import { MapView } from "./mapview.js";
 import { StatusPanel, TaskPanel, WhyPanel } from "./panels.js";
 import { Teleop } from "./teleop.js";
 import { TlxDialog } from "./tlx.js";
+import { IntentOverlay } from "./intent.js";
+import { NegotiationTiles, OperatorStateSender, renderOperatorState } from "./negotiation.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -121,6 +123,22 @@ ui.alerts = alerts;
 ui.task = taskPanel;
 const tlx = new TlxDialog();
 ui.tlx = tlx;
+// Switcher plugins (docs/switchers.md): negotiation tiles, intent on the map, operator state.
+const negotiation = new NegotiationTiles(document.querySelector(".loa-panel"), {
+  answer: (a) => command({ type: "negotiation", answer: a }),
+});
+const intent = new IntentOverlay(map);
+const opstateChip = document.createElement("div");
+opstateChip.className = "opstate-chip small";
+opstateChip.id = "st-opstate";
+opstateChip.hidden = true;
+$("st-flags").after(opstateChip);
+new OperatorStateSender({
+  taskPanel: $("task"),
+  send: (m) => ui.role === "driver" && ui.conn && ui.conn.state === "open" && ui.conn.send(m) !== null,
+});
+ui.negotiation = negotiation;
+ui.intent = intent;
 
 function r4(x) { return Math.round(x * 1e4) / 1e4; }
 
@@ -222,6 +240,9 @@ function onState(s) {
   map.setState(s);
   statusPanel.update(s);
   whyPanel.update(s);
+  negotiation.update(s);
+  intent.update(s);
+  renderOperatorState(opstateChip, s);
   updateDriveHint();
 }
 
@@ -266,6 +287,9 @@ function onMessage(m) {
       }
       break;
     case "event":
+      if (m.name === "negotiation" && m.data && m.data.phase === "started" && m.data.initiator === "emics") {
+        alerts.toast({ title: "The robot offers a change", body: `to ${m.data.ai_offer} — Enter accepts, Backspace refuses`, ms: 4000 });
+      }
       if (m.name === "task_answer_refused") {
         alerts.toast({ title: "Answer not accepted", body: (m.data && m.data.reason) || "",
           kind: "warning", ms: 4000 });

@@ -49,6 +49,7 @@ export class MapView {
     this.dpr = 1;
     this._fitted = false;
     this.userView = false;    // the operator panned/zoomed: keep the view on resize
+    this.overlays = [];       // extra layers: fn(ctx, view) drawn after the waypoints (intent.js)
     this._bindInput();
     new ResizeObserver(() => this._resize()).observe(canvas);
     this._resize();
@@ -250,6 +251,7 @@ export class MapView {
       ctx.drawImage(m.img, x, y, m.w * s, m.h * s);
     }
     this._drawWaypoints(ctx);
+    for (const overlay of this.overlays) overlay(ctx, this);
     this._drawPath(ctx);
     this._drawTrail(ctx);
     this._drawScan(ctx);
