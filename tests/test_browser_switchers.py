@@ -56,7 +56,8 @@ def test_browser_intent_drawn_and_operator_state_sent(ocu_factory: Factory) -> N
       const d = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
       let n = 0;
       for (let i = 0; i < d.length; i += 4) {
-        if (Math.abs(d[i] - 20) < 12 && Math.abs(d[i + 1] - 184) < 12 && Math.abs(d[i + 2] - 166) < 12) n++;
+        const near = (a, b) => Math.abs(a - b) < 12;
+        if (near(d[i], 20) && near(d[i + 1], 184) && near(d[i + 2], 166)) n++;
       }
       return n; })()""")
     assert teal > 50  # the intent discs and labels
