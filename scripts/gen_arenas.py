@@ -161,6 +161,9 @@ def sim_maze() -> ArenaSpec:
             "B": pose(-3.90, -5.85, -math.pi / 2),  # bottom-left alcove (sign at (-3.89, -6.24))
         },
         "route": ["A", "B", "A"],
+        # Extra candidate goals for intent recognition (BOIR): places an operator might head
+        # for instead of the route's next waypoint (the east side room, the central hall).
+        "intent_goals": {"east_room": pose(5.0, 2.35), "hall": pose(0.5, 0.0)},
         "regions": [
             # Both span the full corridor cross-section, so every path through it crosses them.
             {"name": "laser_noise", "kind": "laser_noise", "rect": SIM_MAZE_NOISE,

@@ -8,6 +8,9 @@ waypoints:
   A: {x: -3.9, y: 6.75, theta: 1.5708}
   B: {x: -3.9, y: -5.85, theta: -1.5708}
 route: [A, B, A]
+intent_goals:
+  east_room: {x: 5.0, y: 2.35, theta: 0.0}
+  hall: {x: 0.5, y: 0.0, theta: 0.0}
 regions:
 - name: laser_noise
   kind: laser_noise

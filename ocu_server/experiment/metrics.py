@@ -20,11 +20,13 @@ from ocu_server.tasks.floor_plan import FloorPlanAnswer, score_floor_plan
 __all__ = [
     "COLLISION_PENALTY_S",
     "METRIC_NAMES",
+    "NEGOTIATION_METRICS",
     "MetricsConfig",
     "analysis_records",
     "conflicts_for_control",
     "format_metrics_table",
     "loa_time_fractions",
+    "negotiation_counts",
     "study_metrics",
     "tidy_rows",
     "trial_metrics",
@@ -45,6 +47,15 @@ class MetricsConfig:
     floor_plan_threshold_m: float = 1.0
 
 
+#: Per-switcher counts of a negotiating switcher (NEMICS; None for the others): negotiations
+#: started by the AI (``proposals``) and by the operator, how AI proposals ended (accepted by
+#: the operator, refused = countered, timed out = the deadline decided, cancelled by STOP) and
+#: how the operator's own offers ended (accepted = the AI conceded or agreed).
+NEGOTIATION_METRICS: tuple[str, ...] = (
+    "proposals", "proposals_accepted", "proposals_refused", "proposals_timed_out",
+    "proposals_cancelled", "operator_offers", "operator_offers_accepted",
+    "operator_offers_timed_out")
+
 METRIC_NAMES: tuple[str, ...] = (
     "completed", "completion_time_s", "duration_s", "collisions", "score_s",
     "task_count", "task_time_s", "task_errors", "task_missed",
@@ -52,7 +63,7 @@ METRIC_NAMES: tuple[str, ...] = (
     *(f"pct_{loa}" for loa in LOAS), "loa_switches",
     *(f"loa_switches_{i}" for i in INITIATORS),
     "conflicts", "conflicts_operator_reverts_emics", "conflicts_emics_reverts_operator",
-    "tlx_raw", "tlx_weighted")
+    *NEGOTIATION_METRICS, "tlx_raw", "tlx_weighted")
 
 
 def loa_time_fractions(t: np.ndarray[Any, Any], loa: np.ndarray[Any, Any]) -> dict[str, float]:
@@ -197,11 +208,39 @@ def trial_metrics(log: TrialLog, config: MetricsConfig | None = None) -> dict[st
     for i in INITIATORS:
         out[f"loa_switches_{i}"] = sum(1 for c in changes if c.get("initiator") == i)
     out.update(conflicts_for_control(changes, cfg.conflict_window_s))
+    out.update(negotiation_counts(log))
     tlx = log.questionnaires.get("tlx")
     out["tlx_raw"] = None if tlx is None else tlx["raw"]
     out["tlx_weighted"] = None if tlx is None else tlx["weighted"]
     out["tasks"] = rows
     return out
+
+
+def negotiation_counts(log: TrialLog) -> dict[str, int | None]:
+    """:data:`NEGOTIATION_METRICS` from the ``negotiation`` events (None unless the trial's
+    switcher negotiates)."""
+    from ocu_server.switching.switchers import REGISTRY
+
+    spec = REGISTRY.get(str((log.trial.config or {}).get("switcher", "")))
+    if spec is None or not spec.negotiates:
+        return dict.fromkeys(NEGOTIATION_METRICS)
+    neg = [e for e in log.events if e["type"] == "negotiation"]
+    started = [e for e in neg if e.get("phase") == "started"]
+    agreed = [e for e in neg if e.get("phase") == "agreed"]
+    ai = [e for e in agreed if e.get("initiator") == "emics"]
+    op = [e for e in agreed if e.get("initiator") == "operator"]
+    return {
+        "proposals": sum(1 for e in started if e.get("initiator") == "emics"),
+        "proposals_accepted": sum(1 for e in ai if e.get("outcome") == "accepted"),
+        "proposals_refused": sum(1 for e in ai if e.get("outcome") == "refused"),
+        "proposals_timed_out": sum(1 for e in ai if e.get("outcome") == "timed_out"),
+        "proposals_cancelled": sum(1 for e in neg if e.get("phase") == "cancelled"
+                                   and e.get("ai_offer") is not None
+                                   and e.get("human_offer") is None),
+        "operator_offers": sum(1 for e in started if e.get("initiator") == "operator"),
+        "operator_offers_accepted": sum(1 for e in op if e.get("outcome") == "accepted"),
+        "operator_offers_timed_out": sum(1 for e in op if e.get("outcome") == "timed_out"),
+    }
 
 
 def study_metrics(store: Store, study: str, config: MetricsConfig | None = None,

@@ -218,6 +218,8 @@ class NemicsSwitcher(Emics):
                                                      "loa": offer.value,
                                                      "reason": d.reason()}))
         was = neg.phase
+        initiated_by_human = neg.human_initiated
+        offer_code = neg.H if neg.human_initiated else neg.A
         agreement = neg.tick(inp.t, cur, self._delta())
         if was != "active" and neg.phase == "active":
             self._events.append(("negotiation", {
@@ -233,9 +235,11 @@ class NemicsSwitcher(Emics):
             return _replace(d, switch=False, explanation=reason, extra=extra)
         agreed = Loa.from_code(agreement.loa)
         self._agreed = (agreed.value, inp.t + self.nemics_config.agreed_display_s)
-        self._events.append(("negotiation", {"phase": "agreed", "loa": agreed.value,
-                                             "by": agreement.by, "reason": agreement.reason,
-                                             "elapsed_s": round(neg.elapsed_s, 6)}))
+        self._events.append(("negotiation", {
+            "phase": "agreed", "loa": agreed.value, "by": agreement.by,
+            "reason": agreement.reason, "elapsed_s": round(neg.elapsed_s, 6),
+            "initiator": "operator" if initiated_by_human else "emics",
+            "outcome": _outcome(agreement, initiated_by_human, offer_code)}))
         extra = {"negotiation": self.status()}
         why = f"negotiated {agreed.value}: {agreement.reason}"
         if agreed is inp.loa:
@@ -259,6 +263,17 @@ class NemicsSwitcher(Emics):
     def take_events(self) -> list[tuple[str, dict[str, Any]]]:
         out, self._events = self._events, []
         return out
+
+
+def _outcome(agreement: Agreement, human_initiated: bool, offer: int) -> str:
+    """How a negotiation ended, from the initiator's point of view: ``timed_out`` (the
+    deadline decided), ``accepted`` (the initiator's offer was agreed before it), ``refused``
+    (an AI offer the operator countered), ``withdrawn`` (the operator changed their own offer)."""
+    if agreement.reason.startswith("deadline"):
+        return "timed_out"
+    if agreement.loa == offer:
+        return "accepted"
+    return "withdrawn" if human_initiated else "refused"
 
 
 def _replace(d: SwitchDecision, **changes: Any) -> SwitchDecision:
