@@ -34,7 +34,10 @@ from ocu_server.api.protocol import (
 from ocu_server.geometry import Pose2D, Twist2D
 from ocu_server.trial.types import Event, ScanSnapshot, TrialState
 
-LOA_SPEECH = {"teleoperation": "teleoperation", "autonomy": "autonomy", "stop": "stopped"}
+LOA_SPEECH = {"teleoperation": "teleoperation", "autonomy": "autonomy", "stop": "stopped",
+              "shared": "shared control"}
+#: Alert sound per new LOA (shared control has its own, so it is told apart by ear).
+LOA_SOUND = {"shared": "chime"}
 SPEECH_DELAY_S = 1.2  # EMICS.md: alarm first, speech about 1.2 s later
 PATH_TOLERANCE_M = 0.01  # path simplification tolerance (m)
 
@@ -177,7 +180,7 @@ def event_messages(ev: Event) -> list[StateMessage | LoaChangedMessage | GoalSta
                               previous=str(prev_raw) if prev_raw is not None else None,
                               new=new, reasons=reasons),
             AlertMessage(t=t, kind="loa", text=f"LOA: {speech} (by {initiator})",
-                         initiator=initiator, sound="alarm", speech=speech,
+                         initiator=initiator, sound=LOA_SOUND.get(new, "alarm"), speech=speech,
                          speech_delay_s=SPEECH_DELAY_S),
         ]
     if ev.type == "goal_status":

@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 PROTOCOL_VERSION = 1
 
-LoaName = Literal["stop", "teleoperation", "autonomy"]
+LoaName = Literal["stop", "teleoperation", "autonomy", "shared"]
 Role = Literal["driver", "observer"]
 
 # Finite floats only: JSON has no NaN/Infinity, but Python's parser accepts the tokens and turns

@@ -65,7 +65,7 @@ from ocu_server.trial.types import Event, OperatorInput, TrialState
 log = logging.getLogger("ocu_server.api")
 
 SERVER_NAME = "ocu-sim"
-LOAS = ["stop", "teleoperation", "autonomy"]
+LOAS = ["stop", "teleoperation", "autonomy", "shared"]
 CLOSE_SESSION_GONE = 4410
 # Trial events that answer one client's request: sent to that client as an ``error``.
 REFUSALS = {"loa_refused": "LOA request", "task_answer_refused": "task answer",

@@ -20,11 +20,15 @@ if TYPE_CHECKING:
 
 
 class Loa(StrEnum):
-    """Level of autonomy; string values, integer codes 0/1/2 via :attr:`code`."""
+    """Level of autonomy; string values, integer codes 0/1/2 (3 = shared) via :attr:`code`.
+
+    ``shared`` (shared control, FOLLOWUPS.md section 6): the operator's speed and a turn rate
+    blended with a VFH+ avoider on the robot's own laser; only the operator chooses it."""
 
     STOP = "stop"
     TELEOPERATION = "teleoperation"
     AUTONOMY = "autonomy"
+    SHARED = "shared"
 
     @property
     def code(self) -> int:
@@ -35,14 +39,18 @@ class Loa(StrEnum):
         for loa, c in _CODES.items():
             if c == code:
                 return loa
-        raise ValueError(f"unknown LOA code {code!r} (0 stop, 1 teleoperation, 2 autonomy)")
+        raise ValueError(f"unknown LOA code {code!r} (0 stop, 1 teleoperation, 2 autonomy, "
+                         f"3 shared)")
 
     def toggled(self) -> Loa:
-        """The EMICS toggle: teleoperation <-> autonomy, stop -> teleoperation."""
+        """The EMICS toggle: teleoperation <-> autonomy, stop -> teleoperation, shared ->
+        autonomy (the lab's mixer); a switcher never chooses shared control."""
+        if self is Loa.SHARED:
+            return Loa.AUTONOMY
         return Loa.AUTONOMY if self is Loa.TELEOPERATION else Loa.TELEOPERATION
 
 
-_CODES: dict[Loa, int] = {Loa.STOP: 0, Loa.TELEOPERATION: 1, Loa.AUTONOMY: 2}
+_CODES: dict[Loa, int] = {Loa.STOP: 0, Loa.TELEOPERATION: 1, Loa.AUTONOMY: 2, Loa.SHARED: 3}
 
 
 @dataclass(frozen=True)
@@ -121,9 +129,11 @@ class LoaMux:
 
         return self.request(self.loa.toggled(), Initiator.EMICS, t, decision)
 
-    def select(self, teleop_cmd: Twist2D, autonomy_cmd: Twist2D) -> Twist2D:
+    def select(self, teleop_cmd: Twist2D, autonomy_cmd: Twist2D,
+               shared_cmd: Twist2D | None = None) -> Twist2D:
         """The command actually sent to the robot: zero in stop and on the tick right after
-        a change, else the command of the current LOA."""
+        a change, else the command of the current LOA (``shared_cmd``: the blended shared-
+        control command; zero in shared control when not given)."""
         if self.zero_pending:
             self.zero_pending = False
             return ZERO_TWIST
@@ -131,4 +141,6 @@ class LoaMux:
             return teleop_cmd
         if self.loa is Loa.AUTONOMY:
             return autonomy_cmd
+        if self.loa is Loa.SHARED and shared_cmd is not None:
+            return shared_cmd
         return ZERO_TWIST

@@ -9,9 +9,11 @@ Decisions (documented, configurable by building another :class:`ModePolicy`):
 - ``teleop``: operator may request teleoperation / stop; starts in teleoperation;
 - ``autonomy``: operator may request autonomy / stop (otherwise only clicks goals); starts in
   autonomy;
-- ``hi``, ``mi``: operator may request any LOA; start in teleoperation;
+- ``hi``, ``mi``: operator may request any LOA (also ``shared``, shared control); start in
+  teleoperation;
 - ``ri``: operator only stop; starts in teleoperation;
-- the switcher (EMICS) may switch only in ``mi`` and ``ri``.
+- the switcher (EMICS) may switch only in ``mi`` and ``ri``; it never chooses ``shared``
+  (its toggle maps shared -> autonomy).
 """
 
 from __future__ import annotations

@@ -14,6 +14,7 @@ from ocu_server.intent.availability import OperatorStateConfig
 from ocu_server.intent.boir import BoirConfig
 from ocu_server.nav.localization import ParticleFilterConfig
 from ocu_server.nav.navigator import NavigatorConfig, autonomy_config, expert_config
+from ocu_server.nav.vfh import VfhConfig
 from ocu_server.sim.laser import LaserConfig
 from ocu_server.sim.limits import RobotLimits
 from ocu_server.switching import ControlMode, EmicsConfig, ThresholdConfig
@@ -22,6 +23,15 @@ from ocu_server.switching.switchers import CaConfig, HierConfig, NemicsConfig
 #: The registered switchers (``switching/switchers``) plus ``none``; a test keeps them in step.
 SwitcherKind = Literal["fuzzy", "threshold", "ca", "hier", "nemics", "none"]
 LocalisationKind = Literal["amcl", "truth"]
+
+
+class SharedControlConfig(BaseModel):
+    """Shared control (FOLLOWUPS.md section 6): ``w = alpha w_op + (1 - alpha) w_avoid``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    alpha: float = Field(0.5, ge=0.0, le=1.0, description="weight of the operator's turn rate")
+    vfh: VfhConfig = Field(default_factory=VfhConfig)
 
 
 def _divides(base_hz: float, sub_hz: float) -> bool:
@@ -36,7 +46,7 @@ class TrialConfig(BaseModel):
 
     mode: ControlMode = ControlMode.MI
     switcher: SwitcherKind = "fuzzy"
-    initial_loa: Literal["stop", "teleoperation", "autonomy"] | None = Field(
+    initial_loa: Literal["stop", "teleoperation", "autonomy", "shared"] | None = Field(
         default=None, description="LOA at t = 0; None = the mode's default")
     sim_rate_hz: float = Field(default=20.0, gt=0.0, le=1000.0,
                                description="simulation (truth) rate, Hz")
@@ -59,6 +69,8 @@ class TrialConfig(BaseModel):
         description="cognitive availability signal (intent/availability.py)")
     intent: BoirConfig = Field(default_factory=BoirConfig,
                                description="BOIR intent recognition (intent/boir.py)")
+    shared: SharedControlConfig = Field(default_factory=SharedControlConfig,
+                                        description="the shared-control LOA (nav/vfh.py)")
     laser_noise: bool = Field(default=True, description="enable the arena's laser-noise regions")
     weak_comms: bool = Field(default=True, description="enable the arena's weak-comms regions")
     deadman_s: float | None = Field(

@@ -33,6 +33,7 @@ from ocu_server.intent.availability import OperatorStateTracker
 from ocu_server.intent.boir import Goal, IntentEstimator
 from ocu_server.nav.localization import ParticleFilter
 from ocu_server.nav.navigator import Navigator
+from ocu_server.nav.vfh import Vfh, blend
 from ocu_server.sim.clock import SimClock
 from ocu_server.sim.collision import Body, CollisionWorld
 from ocu_server.sim.comms import CommsChannel
@@ -151,6 +152,8 @@ class Trial:
         self._intent_every = round(cfg.sim_rate_hz / cfg.intent.rate_hz)
         initial = Loa(cfg.initial_loa) if cfg.initial_loa is not None else None
         self.mux = LoaMux(cfg.mode, initial)
+        self.avoider = Vfh(cfg.shared.vfh)
+        self._avoid_w = 0.0  # the VFH+ turn rate (rad/s) of the latest update
         self.tasks = TaskManager()
 
         # Held commands and latest outputs.
@@ -234,6 +237,8 @@ class Trial:
         self._localise(state.pose)
         if tick % self._nav_every == 0:
             self._navigate(t, state)
+        if self.mux.loa is Loa.SHARED and tick % self._nav_every == 0:
+            self._update_avoider(state.v)
         if tick % self._opstate_every == 0:
             self._update_operator_state(t)
         if self.intent is not None and tick % self._intent_every == 0:
@@ -242,7 +247,11 @@ class Trial:
             self._run_switcher(t)
 
         # Zero on the tick of an LOA change: stale commands never leak into the next LOA.
-        cmd = self.mux.select(self._teleop_cmd, self._autonomy_cmd)
+        shared = None
+        if self.mux.loa is Loa.SHARED:
+            tc = self._teleop_cmd
+            shared = Twist2D(*blend(tc.v, tc.w, self._avoid_w, self.config.shared.alpha))
+        cmd = self.mux.select(self._teleop_cmd, self._autonomy_cmd, shared)
         self._cmd = cmd
 
         before = state.pose
@@ -335,7 +344,7 @@ class Trial:
         if t - self._teleop_t > limit + 1e-9 and self._teleop_cmd != ZERO_TWIST:
             self._teleop_cmd = ZERO_TWIST
             self._deadman_fired = True
-            if self.mux.loa == Loa.TELEOPERATION:
+            if self.mux.loa in (Loa.TELEOPERATION, Loa.SHARED):
                 self._emit(t, "deadman", reason=f"no teleop command for {limit:.2f} s")
 
     # -- operator-level actions (also used by the server / experimenter) ----------------------
@@ -431,6 +440,9 @@ class Trial:
         self._autonomy_cmd = ZERO_TWIST
         if change.new != Loa.TELEOPERATION:
             self._teleop_cmd = ZERO_TWIST
+        if change.new == Loa.SHARED:
+            self.avoider.reset()
+            self._avoid_w = 0.0
         if change.new == Loa.AUTONOMY and self._goal is not None and self.goal_active:
             # The robot's planner resumes from where it believes it is now.
             self.autonomy.set_goal(self._goal, self._estimate)
@@ -526,6 +538,14 @@ class Trial:
         if self.switcher is not None:
             for type_, data in self.switcher.take_events():
                 self._emit(t, type_, **data)
+
+    def _update_avoider(self, v: float) -> None:
+        """VFH+ on the robot's own (possibly noisy) scan, at the navigation rate."""
+        scan = self._scan
+        if scan is None:
+            self._avoid_w = 0.0
+            return
+        self._avoid_w = self.avoider.update(scan.ranges, self._laser_angles, scan.range_max, v)
 
     def _update_operator_state(self, t: float) -> None:
         tracker = self.operator_state
