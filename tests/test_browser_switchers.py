@@ -67,3 +67,20 @@ def test_browser_intent_drawn_and_operator_state_sent(ocu_factory: Factory) -> N
     o.wait_js("document.getElementById('st-opstate').textContent.includes('available')")
     o.screenshot("ocu_intent")
     assert o.console_errors == []
+
+
+def test_browser_shared_control_is_its_own_loa(ocu_factory: Factory) -> None:
+    o = ocu_factory(arena="usar_office", mode="hi", switcher="none")
+    o.page.locator("#map").focus()
+    o.page.keyboard.press("Digit4")
+    o.wait_state(lambda s: s["loa"] == "shared", what="shared control")
+    o.wait_js("document.getElementById('loa-indicator').dataset.loa === 'shared'")
+    o.wait_js("window.__ocu.alerts.log.some((a) => a.loa === 'shared')")
+    color = o.page.evaluate(
+        "getComputedStyle(document.querySelector('#loa-indicator .loa-value')).color")
+    assert color == "rgb(94, 234, 212)"  # the shared-control colour, not teleop's or autonomy's
+    o.page.keyboard.down("KeyW")
+    s = o.wait_state(lambda s: s["cmd"]["v"] > 0.1, what="driving in shared control")
+    o.page.keyboard.up("KeyW")
+    o.wait_state(lambda s: s["cmd"]["v"] == 0.0 and s["cmd"]["w"] == 0.0, what="released: zero")
+    assert s["loa"] == "shared" and o.console_errors == []

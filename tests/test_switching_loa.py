@@ -23,11 +23,12 @@ ZERO = Twist2D(0.0, 0.0)
 
 
 def test_loa_values_and_codes() -> None:
-    assert [loa.value for loa in Loa] == ["stop", "teleoperation", "autonomy"]
-    assert [loa.code for loa in Loa] == [0, 1, 2]
+    assert [loa.value for loa in Loa] == ["stop", "teleoperation", "autonomy", "shared"]
+    assert [loa.code for loa in Loa] == [0, 1, 2, 3]
     assert Loa.from_code(2) is Loa.AUTONOMY and Loa("stop") is Loa.STOP
+    assert Loa.from_code(3) is Loa.SHARED  # shared control (issue 12)
     with pytest.raises(ValueError):
-        Loa.from_code(3)
+        Loa.from_code(4)
     assert [m.value for m in ControlMode] == ["teleop", "autonomy", "hi", "mi", "ri"]
     assert [i.value for i in Initiator] == ["operator", "emics", "system"]
 

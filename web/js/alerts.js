@@ -3,7 +3,10 @@
 // initiator. The server sends `loa_changed` followed by an `alert`; the alert drives sound and
 // speech, the loa_changed the wording. Audio must be unlocked by a user gesture (the start click).
 
-export const SPEECH = { teleoperation: "teleoperation", autonomy: "autonomy", stop: "stopped" };
+export const SPEECH = { teleoperation: "teleoperation", autonomy: "autonomy", stop: "stopped",
+  shared: "shared control" };
+// Tone per alert sound: the LOA alarm, and shared control's own rising chime.
+const TONES = { alarm: [880, 660, 880, 660], chime: [523, 659, 784, 1047] };
 export const SPEECH_DELAY_S = 1.2;
 const INITIATOR = { operator: "the operator", emics: "EMICS", system: "the system" };
 const TOAST_MS = 5000;
@@ -31,8 +34,8 @@ export class Alerts {
     }
   }
 
-  /** A two-tone alarm, ~0.7 s. */
-  tone() {
+  /** A two-tone alarm (or another sound of TONES), ~0.7 s. */
+  tone(sound = "alarm") {
     const ctx = this.ctx;
     if (!ctx) return false;
     const t0 = ctx.currentTime + 0.01;
@@ -42,7 +45,7 @@ export class Alerts {
     const osc = ctx.createOscillator();
     osc.type = "square";
     osc.connect(gain);
-    [880, 660, 880, 660].forEach((f, i) => osc.frequency.setValueAtTime(f, t0 + i * 0.17));
+    (TONES[sound] || TONES.alarm).forEach((f, i) => osc.frequency.setValueAtTime(f, t0 + i * 0.17));
     gain.gain.exponentialRampToValueAtTime(0.18, t0 + 0.02);
     gain.gain.setValueAtTime(0.18, t0 + 0.62);
     gain.gain.exponentialRampToValueAtTime(0.0001, t0 + 0.7);
@@ -72,7 +75,8 @@ export class Alerts {
     clearTimeout(this.fallbackTimer);
     this.fallbackTimer = setTimeout(() => {
       if (this.pendingChange === msg) {
-        this._announce(msg.new, msg.initiator, "alarm", SPEECH[msg.new] || msg.new, SPEECH_DELAY_S);
+        this._announce(msg.new, msg.initiator, msg.new === "shared" ? "chime" : "alarm",
+          SPEECH[msg.new] || msg.new, SPEECH_DELAY_S);
       }
     }, 300);
   }
@@ -87,13 +91,13 @@ export class Alerts {
         msg.speech, msg.speech_delay_s ?? SPEECH_DELAY_S);
       return;
     }
-    if (msg.sound) this.tone();
+    if (msg.sound) this.tone(msg.sound);
     if (msg.speech) setTimeout(() => this.speak(msg.speech), 1000 * (msg.speech_delay_s ?? 0));
     this.toast({ title: msg.text, kind: msg.kind === "deadman" ? "warning" : "info" });
   }
 
   _announce(loa, initiator, sound, speech, delayS) {
-    if (sound) this.tone();
+    if (sound) this.tone(sound);
     if (speech) setTimeout(() => this.speak(speech), 1000 * delayS);
     this.log.push({ loa, initiator, t: performance.now() });
     this.toast({

@@ -192,7 +192,7 @@ function setRole(role) {
 function updateDriveHint() {
   const hint = $("drive-hint");
   const driving = teleop.source !== "—";
-  if (driving && ui.loa && ui.loa !== "teleoperation") {
+  if (driving && ui.loa && ui.loa !== "teleoperation" && ui.loa !== "shared") {
     hint.textContent = `Drive input ignored: the LOA is ${ui.loa}. Press 1 (gamepad Y) for teleoperation.`;
     hint.hidden = false;
   } else if (driving && ui.role !== "driver") {

@@ -6,7 +6,7 @@
 export const TELEOP_RATE_HZ = 20;
 export const DEADZONE = 0.15;
 // Gamepad standard mapping: Y (3) = teleoperation, A (0) = autonomy, LB (4) = stop.
-export const PAD_BUTTONS = { 3: "teleoperation", 0: "autonomy", 4: "stop" };
+export const PAD_BUTTONS = { 3: "teleoperation", 0: "autonomy", 4: "stop", 2: "shared" };
 
 const KEYS = {
   ArrowUp: "fwd", KeyW: "fwd",
@@ -64,6 +64,7 @@ export class Teleop {
       if (e.code === "Space") { e.preventDefault(); this.onLoa("stop"); }
       else if (e.code === "Digit1") this.onLoa("teleoperation");
       else if (e.code === "Digit2") this.onLoa("autonomy");
+      else if (e.code === "Digit4") this.onLoa("shared");
     });
     window.addEventListener("keyup", (e) => {
       const k = KEYS[e.code];
