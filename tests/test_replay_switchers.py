@@ -65,3 +65,23 @@ def test_fit_runs_for_a_plugin_switcher(db: Path) -> None:
         res = fit_study(store, "rps", parse_grid("alpha=0.04:0.08:0.02"), 3.0, 10.0,
                         switcher="hier")
     assert res.trials == 1 and len(res.cost) == 3
+
+
+def test_negotiation_counts_in_the_metrics(db: Path) -> None:
+    from ocu_server.experiment.metrics import NEGOTIATION_METRICS, trial_metrics
+
+    with Store(db) as store:
+        for tr in store.list_trials("rps"):
+            log = store.load_log(tr.id)
+            m = trial_metrics(log)
+            if tr.condition != "NEG":
+                assert all(m[k] is None for k in NEGOTIATION_METRICS), tr.condition
+                continue
+            neg = [e for e in log.events if e["type"] == "negotiation"]
+            started = [e for e in neg if e["phase"] == "started"]
+            assert m["proposals"] == sum(e["initiator"] == "emics" for e in started)
+            assert m["operator_offers"] == sum(e["initiator"] == "operator" for e in started)
+            ended = (m["proposals_accepted"] + m["proposals_refused"] + m["proposals_timed_out"]
+                     + m["proposals_cancelled"])
+            assert ended <= m["proposals"]  # one may still be open at the end
+            assert m["proposals"] >= 1

@@ -156,3 +156,29 @@ def test_answer_without_offer_is_refused_with_a_reason(office: Arena) -> None:
     events = trial.step(OperatorInput(negotiation="accept"))
     assert [e.data["reason"] for e in events if e.type == "negotiation_refused"] == [
         "no offer to answer"]
+
+
+def test_simulated_operator_answers_offers_after_a_latency(office: Arena) -> None:
+    import numpy as np
+
+    from ocu_server.operators.negotiation import (
+        NegotiatingOperator,
+        NegotiationParams,
+        with_negotiation,
+    )
+    from ocu_server.operators.waypoints import IdleOperator
+
+    idle = IdleOperator(office)
+    assert with_negotiation(idle, "fuzzy", 0) is idle  # only negotiating switchers get it
+    op = NegotiatingOperator(idle, np.random.default_rng(1), NegotiationParams(p_accept=1.0))
+    trial, events = _trial(office, "nemics")
+    offer_t = None
+    while trial.t < 20.0 and not _changes(events):
+        events = trial.step(op.act(trial.snapshot(), events))
+        if offer_t is None and _offer(events):
+            offer_t = trial.t
+    assert offer_t is not None and op.answers and op.answers[0][1] == "accept"
+    assert op.answers[0][0] - offer_t > 0.2  # answered after a latency, not at once
+    ch = _changes(events)
+    assert ch and ch[0].data["new"] == "autonomy"
+    assert ch[0].t < offer_t + 6.0  # accepted before the deadline
