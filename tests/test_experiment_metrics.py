@@ -132,4 +132,4 @@ def test_loa_fractions_interval_rule() -> None:
     t = np.array([1.0, 2.0, 4.0])
     loa = np.array(["stop", "autonomy", "teleoperation"], dtype=object)
     fr = loa_time_fractions(t, loa)
-    assert fr == {"stop": 25.0, "autonomy": 25.0, "teleoperation": 50.0}
+    assert fr == {"stop": 25.0, "autonomy": 25.0, "teleoperation": 50.0, "shared": 0.0}

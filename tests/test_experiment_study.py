@@ -111,3 +111,12 @@ def test_example_studies_load(name: str) -> None:
     d = load_study(path)
     assert len(d.conditions) == 3 and d.training is not None
     assert len({tuple(d.order_for(i)) for i in range(6)}) == 6  # all 6 orders used
+
+
+def test_example_switchers_study_loads() -> None:
+    path = (Path(__file__).resolve().parents[1] / "ocu_server" / "experiment" / "examples"
+            / "experiment_switchers.yaml")
+    d = load_study(path)
+    assert [c.switcher for c in d.conditions] == ["none", "fuzzy", "hier", "nemics"]
+    assert d.arena == "sim_maze" and d.training is not None
+    assert len({tuple(d.order_for(i)) for i in range(4)}) == 4  # a 4 x 4 latin square

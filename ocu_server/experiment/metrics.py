@@ -33,7 +33,7 @@ __all__ = [
 ]
 
 COLLISION_PENALTY_S = 10.0
-LOAS = ("stop", "teleoperation", "autonomy")
+LOAS = ("stop", "teleoperation", "autonomy", "shared")
 INITIATORS = ("operator", "emics", "system")
 
 
