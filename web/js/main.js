@@ -209,6 +209,8 @@ async function onHello(m) {
   teleop.setLimits(m.limits);
   $("session-label").textContent = `session ${m.session} · arena ${m.arena.name} · ${m.mode.toUpperCase()} · switcher ${m.switcher}`;
   statusPanel.setRoute(m.arena.route);
+  const whyTitle = document.querySelector("#why .panel-title");
+  if (whyTitle && whyTitle.firstChild) whyTitle.firstChild.textContent = `Why — ${SWITCHER_TITLES[m.switcher] || m.switcher} switcher `;
   if (ui.arenaName !== m.arena.name) {
     ui.arenaName = m.arena.name;
     map.clearTrail();
@@ -245,6 +247,9 @@ function onState(s) {
   renderOperatorState(opstateChip, s);
   updateDriveHint();
 }
+
+const SWITCHER_TITLES = { fuzzy: "EMICS", threshold: "threshold", ca: "CA-aware MI",
+  hier: "HierEMICS", nemics: "NEMICS", none: "no" };
 
 const ERROR_TITLES = {
   loa_refused: "LOA change refused",

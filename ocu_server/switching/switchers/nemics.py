@@ -8,7 +8,9 @@ offers too. A :class:`Negotiation` decides, one tick per switcher tick (0.2 s):
   arriving -> ENABLED (here a delta is available on every tick, so DISABLED lasts one tick after
   each agreement; suggestions made while disabled are lost, as in the code).
 - ENABLED: h set and != current LOA -> ACTIVE, human-initiated (H = h); else a set and !=
-  current -> ACTIVE, AI-initiated (A = a). The clock starts; the human has priority.
+  current -> ACTIVE, AI-initiated (A = a). The clock starts; the human has priority. (Our
+  deviation: h == current LOA is cleared here, so a stale press of the current LOA cannot refuse
+  a later AI offer in advance.)
 - ACTIVE (t = time since the start, deadline T = 6 s): (1) t > T: agreed = H, else A, else the
   current LOA; (2) H set: agreed = h if h differs from H (the operator changed their offer) or
   h == a (the AI agrees); else the AI concedes when t > T |delta|^beta (beta = 0.2) -> agreed =
@@ -109,6 +111,10 @@ class Negotiation:
         if delta is not None:
             self.delta = delta
         if self.phase == "enabled":
+            if self.h == current:
+                # Pressing the current LOA outside a negotiation means nothing (our choice: in
+                # the code it stayed as h and would refuse the next AI offer in advance).
+                self.h = NONE
             if self.h > 0 and self.h != current:
                 self.phase, self.human_initiated, self.H = "active", True, self.h
             elif self.a > 0 and self.a != current:
