@@ -84,3 +84,18 @@ def test_browser_shared_control_is_its_own_loa(ocu_factory: Factory) -> None:
     o.page.keyboard.up("KeyW")
     o.wait_state(lambda s: s["cmd"]["v"] == 0.0 and s["cmd"]["w"] == 0.0, what="released: zero")
     assert s["loa"] == "shared" and o.console_errors == []
+
+
+def test_browser_start_screen_creates_a_session_with_a_switcher(ocu_factory: Factory) -> None:
+    o = ocu_factory(join=False)
+    o.page.wait_for_selector("#start-arena option", state="attached")
+    o.page.select_option("#start-arena", "usar_office")
+    o.page.select_option("#start-switcher", "hier")
+    o.page.click("#create-btn")
+    o.wait_js("window.__ocu.hello !== null && window.__ocu.hello.switcher === 'hier'")
+    assert "HierEMICS" in (o.page.locator("#why .panel-title").text_content() or "")
+    created = o.page.evaluate("window.__ocu.sessionId")
+    assert created != o.session_id
+    o.page.close()
+    o.server.delete_session(created)  # the session runs in real time: do not leave it behind
+    assert o.console_errors == []

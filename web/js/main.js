@@ -63,7 +63,8 @@ async function create() {
     const r = await fetch("/api/sessions", {
       method: "POST",
       headers: { "Content-Type": "application/json" },
-      body: JSON.stringify({ arena: $("start-arena").value, mode: $("start-mode").value }),
+      body: JSON.stringify({ arena: $("start-arena").value, mode: $("start-mode").value,
+        switcher: $("start-switcher") ? $("start-switcher").value : undefined }),
     });
     const body = await r.json();
     if (!r.ok) throw new Error(body.detail ? JSON.stringify(body.detail) : r.statusText);
