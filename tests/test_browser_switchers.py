@@ -96,6 +96,5 @@ def test_browser_start_screen_creates_a_session_with_a_switcher(ocu_factory: Fac
     assert "HierEMICS" in (o.page.locator("#why .panel-title").text_content() or "")
     created = o.page.evaluate("window.__ocu.sessionId")
     assert created != o.session_id
-    o.page.close()
-    o.server.delete_session(created)  # the session runs in real time: do not leave it behind
     assert o.console_errors == []
+    o.server.delete_session(created)  # the session runs in real time: do not leave it behind
