@@ -69,7 +69,7 @@ LOAS = ["stop", "teleoperation", "autonomy", "shared"]
 CLOSE_SESSION_GONE = 4410
 # Trial events that answer one client's request: sent to that client as an ``error``.
 REFUSALS = {"loa_refused": "LOA request", "task_answer_refused": "task answer",
-            "input_rejected": "input"}
+            "input_rejected": "input", "negotiation_refused": "negotiation answer"}
 CLOSE_TOO_SLOW = 4008
 SEND_TIMEOUT_S = 10.0  # a frame not written by then: the client stopped reading
 
