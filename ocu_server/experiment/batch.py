@@ -57,6 +57,7 @@ from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
 from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import StudyDefinition
 from ocu_server.operators.base import Operator
+from ocu_server.operators.negotiation import with_negotiation
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.population import PopulationModel, participant_seed
 from ocu_server.tasks.floor_plan import placements_of
@@ -249,7 +250,8 @@ def run_trial_task(task: TrialTask) -> TrialOutcome:
     recorder.add_events(drain_pending(trial))
     rng = np.random.default_rng(np.random.SeedSequence([task.seed, 0xBA7C]))
     op_rng, tlx_rng = rng.spawn(2)
-    op = _operator_for(task.operator, trial.arena, task.kind, params, op_rng)
+    op = with_negotiation(_operator_for(task.operator, trial.arena, task.kind, params, op_rng),
+                          task.config.switcher, task.seed)
     events: list[Event] = list(trial.events)
     state = trial.snapshot()
     while not trial_done(trial, baseline):

@@ -10,14 +10,28 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from ocu_server.intent.availability import OperatorStateConfig
+from ocu_server.intent.boir import BoirConfig
 from ocu_server.nav.localization import ParticleFilterConfig
 from ocu_server.nav.navigator import NavigatorConfig, autonomy_config, expert_config
+from ocu_server.nav.vfh import VfhConfig
 from ocu_server.sim.laser import LaserConfig
 from ocu_server.sim.limits import RobotLimits
 from ocu_server.switching import ControlMode, EmicsConfig, ThresholdConfig
+from ocu_server.switching.switchers import CaConfig, HierConfig, NemicsConfig
 
-SwitcherKind = Literal["fuzzy", "threshold", "none"]
+#: The registered switchers (``switching/switchers``) plus ``none``; a test keeps them in step.
+SwitcherKind = Literal["fuzzy", "threshold", "ca", "hier", "nemics", "none"]
 LocalisationKind = Literal["amcl", "truth"]
+
+
+class SharedControlConfig(BaseModel):
+    """Shared control (FOLLOWUPS.md section 6): ``w = alpha w_op + (1 - alpha) w_avoid``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    alpha: float = Field(0.5, ge=0.0, le=1.0, description="weight of the operator's turn rate")
+    vfh: VfhConfig = Field(default_factory=VfhConfig)
 
 
 def _divides(base_hz: float, sub_hz: float) -> bool:
@@ -32,7 +46,7 @@ class TrialConfig(BaseModel):
 
     mode: ControlMode = ControlMode.MI
     switcher: SwitcherKind = "fuzzy"
-    initial_loa: Literal["stop", "teleoperation", "autonomy"] | None = Field(
+    initial_loa: Literal["stop", "teleoperation", "autonomy", "shared"] | None = Field(
         default=None, description="LOA at t = 0; None = the mode's default")
     sim_rate_hz: float = Field(default=20.0, gt=0.0, le=1000.0,
                                description="simulation (truth) rate, Hz")
@@ -47,6 +61,16 @@ class TrialConfig(BaseModel):
     expert: NavigatorConfig = Field(default_factory=expert_config)
     emics: EmicsConfig = Field(default_factory=EmicsConfig)
     threshold: ThresholdConfig = Field(default_factory=ThresholdConfig)
+    ca: CaConfig = Field(default_factory=CaConfig)
+    hier: HierConfig = Field(default_factory=HierConfig)
+    nemics: NemicsConfig = Field(default_factory=NemicsConfig)
+    operator_state: OperatorStateConfig = Field(
+        default_factory=OperatorStateConfig,
+        description="cognitive availability signal (intent/availability.py)")
+    intent: BoirConfig = Field(default_factory=BoirConfig,
+                               description="BOIR intent recognition (intent/boir.py)")
+    shared: SharedControlConfig = Field(default_factory=SharedControlConfig,
+                                        description="the shared-control LOA (nav/vfh.py)")
     laser_noise: bool = Field(default=True, description="enable the arena's laser-noise regions")
     weak_comms: bool = Field(default=True, description="enable the arena's weak-comms regions")
     deadman_s: float | None = Field(
@@ -62,7 +86,11 @@ class TrialConfig(BaseModel):
     @model_validator(mode="after")
     def _rates_divide(self) -> TrialConfig:
         rates = {"nav_rate_hz": self.nav_rate_hz, "laser.rate_hz": self.laser.rate_hz,
-                 "emics.rate_hz": self.emics.rate_hz, "threshold.rate_hz": self.threshold.rate_hz}
+                 "emics.rate_hz": self.emics.rate_hz, "threshold.rate_hz": self.threshold.rate_hz,
+                 "ca.rate_hz": self.ca.rate_hz, "hier.rate_hz": self.hier.rate_hz,
+                 "nemics.rate_hz": self.nemics.rate_hz,
+                 "operator_state.rate_hz": self.operator_state.rate_hz,
+                 "intent.rate_hz": self.intent.rate_hz}
         for name, hz in rates.items():
             if not _divides(self.sim_rate_hz, hz):
                 raise ValueError(f"{name}={hz} must divide sim_rate_hz={self.sim_rate_hz} "

@@ -8,6 +8,8 @@ import { MapView } from "./mapview.js";
 import { StatusPanel, TaskPanel, WhyPanel } from "./panels.js";
 import { Teleop } from "./teleop.js";
 import { TlxDialog } from "./tlx.js";
+import { IntentOverlay } from "./intent.js";
+import { NegotiationTiles, OperatorStateSender, renderOperatorState } from "./negotiation.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -61,7 +63,8 @@ async function create() {
     const r = await fetch("/api/sessions", {
       method: "POST",
       headers: { "Content-Type": "application/json" },
-      body: JSON.stringify({ arena: $("start-arena").value, mode: $("start-mode").value }),
+      body: JSON.stringify({ arena: $("start-arena").value, mode: $("start-mode").value,
+        switcher: $("start-switcher") ? $("start-switcher").value : undefined }),
     });
     const body = await r.json();
     if (!r.ok) throw new Error(body.detail ? JSON.stringify(body.detail) : r.statusText);
@@ -121,6 +124,22 @@ ui.alerts = alerts;
 ui.task = taskPanel;
 const tlx = new TlxDialog();
 ui.tlx = tlx;
+// Switcher plugins (docs/switchers.md): negotiation tiles, intent on the map, operator state.
+const negotiation = new NegotiationTiles(document.querySelector(".loa-panel"), {
+  answer: (a) => command({ type: "negotiation", answer: a }),
+});
+const intent = new IntentOverlay(map);
+const opstateChip = document.createElement("div");
+opstateChip.className = "opstate-chip small";
+opstateChip.id = "st-opstate";
+opstateChip.hidden = true;
+$("st-flags").after(opstateChip);
+new OperatorStateSender({
+  taskPanel: $("task"),
+  send: (m) => ui.role === "driver" && ui.conn && ui.conn.state === "open" && ui.conn.send(m) !== null,
+});
+ui.negotiation = negotiation;
+ui.intent = intent;
 
 function r4(x) { return Math.round(x * 1e4) / 1e4; }
 
@@ -174,7 +193,7 @@ function setRole(role) {
 function updateDriveHint() {
   const hint = $("drive-hint");
   const driving = teleop.source !== "—";
-  if (driving && ui.loa && ui.loa !== "teleoperation") {
+  if (driving && ui.loa && ui.loa !== "teleoperation" && ui.loa !== "shared") {
     hint.textContent = `Drive input ignored: the LOA is ${ui.loa}. Press 1 (gamepad Y) for teleoperation.`;
     hint.hidden = false;
   } else if (driving && ui.role !== "driver") {
@@ -191,6 +210,8 @@ async function onHello(m) {
   teleop.setLimits(m.limits);
   $("session-label").textContent = `session ${m.session} · arena ${m.arena.name} · ${m.mode.toUpperCase()} · switcher ${m.switcher}`;
   statusPanel.setRoute(m.arena.route);
+  const whyTitle = document.querySelector("#why .panel-title");
+  if (whyTitle && whyTitle.firstChild) whyTitle.firstChild.textContent = `Why — ${SWITCHER_TITLES[m.switcher] || m.switcher} switcher `;
   if (ui.arenaName !== m.arena.name) {
     ui.arenaName = m.arena.name;
     map.clearTrail();
@@ -222,8 +243,14 @@ function onState(s) {
   map.setState(s);
   statusPanel.update(s);
   whyPanel.update(s);
+  negotiation.update(s);
+  intent.update(s);
+  renderOperatorState(opstateChip, s);
   updateDriveHint();
 }
+
+const SWITCHER_TITLES = { fuzzy: "EMICS", threshold: "threshold", ca: "CA-aware MI",
+  hier: "HierEMICS", nemics: "NEMICS", none: "no" };
 
 const ERROR_TITLES = {
   loa_refused: "LOA change refused",
@@ -266,6 +293,9 @@ function onMessage(m) {
       }
       break;
     case "event":
+      if (m.name === "negotiation" && m.data && m.data.phase === "started" && m.data.initiator === "emics") {
+        alerts.toast({ title: "The robot offers a change", body: `to ${m.data.ai_offer} — Enter accepts, Backspace refuses`, ms: 4000 });
+      }
       if (m.name === "task_answer_refused") {
         alerts.toast({ title: "Answer not accepted", body: (m.data && m.data.reason) || "",
           kind: "warning", ms: 4000 });
