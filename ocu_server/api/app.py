@@ -37,7 +37,8 @@ def _install_camera(app: FastAPI, settings: ServerSettings) -> bool:
     from ocu_server.api.camera import CameraConfig
 
     install_camera(app, enabled=settings.camera, host=settings.host,
-                   config=CameraConfig(first_port=settings.camera_port))
+                   config=CameraConfig(first_port=settings.camera_port,
+                                         max_servers=settings.camera_max_views))
     return True
 
 

@@ -59,6 +59,10 @@ class CameraConfig(BaseModel):
     obstacle_height_m: float = Field(0.6, gt=0.0, le=5.0)  # unmapped boxes
     rate_hz: float = Field(20.0, gt=0.0, le=120.0)  # camera updates per second
     max_servers: int = Field(4, ge=1, le=64)  # at most this many sessions with a camera
+    # A view is released (its viser server stopped) once nobody has watched it for this long
+    # (s); a view nobody ever connected to is released after ``connect_grace_s``.
+    idle_release_s: float = Field(10.0, gt=0.0, le=3600.0)
+    connect_grace_s: float = Field(60.0, gt=0.0, le=3600.0)
     first_port: int = Field(0, ge=0, le=65535)  # 0: any free port; else first_port + k
 
     @property
@@ -357,7 +361,11 @@ class CameraService:
             if found is None:
                 return None
             if len(self._cams) >= self.config.max_servers:
-                raise RuntimeError(f"at most {self.config.max_servers} camera views at once")
+                n = self.config.max_servers
+                raise RuntimeError(
+                    f"all {n} robot-camera views of this server are in use by other sessions; "
+                    "one is freed when its last viewer closes it (the limit is the server "
+                    "setting camera_max_views, ocu-sim serve --camera-max-views)")
             cam = self._start(session_id, *found)
             self._cams[session_id] = cam
             return cam.port
@@ -406,15 +414,26 @@ class CameraService:
 
     def _drive(self, server: Any, pose_source: PoseSource, alive: Callable[[], bool],
                stop: threading.Event) -> None:
-        """Aim every client's camera at the robot's view, ``rate_hz`` times a second."""
+        """Aim every client's camera at the robot's view, ``rate_hz`` times a second; stop the
+        server when the session ends or nobody watches (``idle_release_s``)."""
         period = 1.0 / self.config.rate_hz
         next_t = time.monotonic()
+        idle_since = next_t
+        idle_limit = self.config.connect_grace_s  # until the first viewer connects
         while not stop.is_set():
             if not alive():
                 break
+            clients = list(server.get_clients().values())
+            now = time.monotonic()
+            if clients:
+                idle_since = now
+                idle_limit = self.config.idle_release_s
+            elif now - idle_since > idle_limit:
+                log.info("camera view released: no viewer for %.0f s", now - idle_since)
+                break
             pose = pose_source()
             if pose is not None:
-                for client in list(server.get_clients().values()):
+                for client in clients:
                     try:
                         _aim(client, pose, self.config)
                     except Exception:  # a client that just left; the next round skips it
@@ -429,7 +448,19 @@ class CameraService:
     def clients(self, session_id: str) -> int:
         """Connected viser clients of a session's camera (0 when not started)."""
         cam = self._cams.get(session_id)
-        return 0 if cam is None else len(cam.server.get_clients())
+        if cam is None or not cam.thread.is_alive():
+            return 0
+        return len(cam.server.get_clients())
+
+    def port_if_running(self, session_id: str) -> int | None:
+        """The viser port of a running view (never starts one)."""
+        cam = self._cams.get(session_id)
+        return cam.port if cam is not None and cam.thread.is_alive() else None
+
+    def running(self, session_id: str) -> bool:
+        """Whether the session's viser server is up (it stops when nobody watches)."""
+        cam = self._cams.get(session_id)
+        return cam is not None and cam.thread.is_alive()
 
     def close(self, session_id: str | None = None) -> None:
         """Stop one session's camera, or all of them."""
@@ -460,11 +491,15 @@ class CameraInfo(BaseModel):
     url: str | None = None
     port: int | None = None
     reason: str | None = None
+    clients: int | None = None  # viewers connected to the viser server now
 
 
 @router.get("/sessions/{session_id}/camera")
-async def session_camera(request: Request, session_id: str) -> CameraInfo:
-    """The camera view of a session (started on first request); 404 unknown session."""
+async def session_camera(request: Request, session_id: str, start: bool = True) -> CameraInfo:
+    """The camera view of a session (started on first request); 404 unknown session.
+
+    ``start=false`` only reports (``clients``; ``enabled`` false when no server runs), so a
+    page can check that its view is still connected without restarting a released one."""
     service: CameraService | None = getattr(request.app.state, "camera", None)
     manager = request.app.state.manager
     if manager.get(session_id) is None:
@@ -472,6 +507,11 @@ async def session_camera(request: Request, session_id: str) -> CameraInfo:
     if service is None:
         reason = getattr(request.app.state, "camera_off_reason", "camera disabled")
         return CameraInfo(enabled=False, reason=reason)
+    if not start:
+        if not service.running(session_id):
+            return CameraInfo(enabled=False, reason="camera view not running", clients=0)
+        return CameraInfo(enabled=True, port=service.port_if_running(session_id),
+                          clients=service.clients(session_id))
     try:
         port = await asyncio.to_thread(service.port_for, session_id)
     except RuntimeError as exc:
@@ -481,7 +521,8 @@ async def session_camera(request: Request, session_id: str) -> CameraInfo:
     host = request.url.hostname or "127.0.0.1"
     if ":" in host:
         host = f"[{host}]"
-    return CameraInfo(enabled=True, url=f"{request.url.scheme}://{host}:{port}/", port=port)
+    return CameraInfo(enabled=True, url=f"{request.url.scheme}://{host}:{port}/", port=port,
+                      clients=service.clients(session_id))
 
 
 def manager_lookup(manager: Any) -> Callable[[str], tuple[Arena, PoseSource, Callable[[], bool]]

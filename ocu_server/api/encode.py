@@ -181,8 +181,10 @@ def event_messages(ev: Event) -> list[StateMessage | LoaChangedMessage | GoalSta
     if ev.type == "goal_status":
         status = str(jsonable(d.pop("status", "")))
         goal = _pose_from(d.pop("goal", None))
+        gid = d.pop("goal_id", None)
         rest = jsonable(d)
-        return [GoalStatusMessage(t=t, status=status, goal=goal, details=rest or None)]
+        return [GoalStatusMessage(t=t, status=status, goal=goal, details=rest or None,
+                                  goal_id=int(gid) if isinstance(gid, int) else None)]
     if ev.type == "collision":
         count_raw = d.pop("count", d.pop("collisions", None))
         count = int(count_raw) if isinstance(count_raw, int | float | np.integer) else None

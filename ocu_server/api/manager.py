@@ -44,8 +44,13 @@ class SessionManager:
                                  sim_rate_hz=self.settings.sim_rate_hz)
 
             def build() -> tuple[object, Trial]:
+                from ocu_server.tasks.prompts import attach_task_content
+
                 a = load_arena(arena)
-                return a, Trial(a, config, seed=seed)
+                trial = Trial(a, config, seed=seed)
+                # Region-triggered tasks carry their items (cards, forms) in free sessions too.
+                attach_task_content(trial)
+                return a, trial
 
             arena_obj, trial = await asyncio.to_thread(build)
             return self._add(sid, arena_obj, trial, arena, mode, switcher, seed)

@@ -180,6 +180,7 @@ class GoalStatusMessage(_Msg):
     status: str
     goal: PoseMsg | None = None
     details: dict[str, Any] | None = None
+    goal_id: int | None = None  # which goal (one per ``goal`` accepted): one outcome per goal
 
 
 class CollisionMessage(_Msg):
@@ -245,10 +246,40 @@ class PongMessage(_Msg):
     t: float
 
 
+class CostmapLayerMsg(_Msg):
+    """The robot's local costmap window, decimated (max-pooled) to ``resolution`` (m).
+
+    ``data_base64``: ``width * height`` uint8 costs (costmap_2d values: 0 free, 1..252
+    inflated, 253 inscribed, 254 lethal, 255 unknown), row 0 = lowest y; ``origin`` is the
+    world position (m) of the lower-left corner of cell (0, 0).
+    """
+
+    resolution: float
+    width: int
+    height: int
+    origin_x: float
+    origin_y: float
+    data_base64: str
+
+
+class LayersMessage(_Msg):
+    """Extra map layers for a client that asked for them (``layers`` command), ~2 Hz.
+
+    ``particles``: a decimated particle cloud [[x, y, theta], ...] (m, rad; map frame), [] when
+    the session localises with the true pose. ``costmap`` None before the first local update.
+    A key is present only for a layer the client subscribed to.
+    """
+
+    type: Literal["layers"] = "layers"
+    t: float
+    costmap: CostmapLayerMsg | None = None
+    particles: list[tuple[float, float, float]] | None = None
+
+
 ServerMessage = Annotated[
     StateMessage | HelloMessage | RoleMessage | LoaChangedMessage | GoalStatusMessage
     | CollisionMessage | TaskPromptMessage | AlertMessage | EventMessage | ErrorMessage
-    | PongMessage,
+    | PongMessage | LayersMessage,
     Field(discriminator="type"),
 ]
 SERVER_MESSAGE: TypeAdapter[ServerMessage] = TypeAdapter(ServerMessage)
@@ -311,15 +342,40 @@ class TakeOverCommand(_Msg):
     type: Literal["take_over"] = "take_over"
 
 
+class PoseEstimateCommand(_Msg):
+    """RViz "2D Pose Estimate": re-initialise the robot's localisation around this world pose
+    (m, m, rad); the particle filter is reset with amcl's default initial spread. Driver only."""
+
+    type: Literal["pose_estimate"] = "pose_estimate"
+    x: FiniteFloat
+    y: FiniteFloat
+    theta: FiniteFloat = 0.0
+    seq: ClientSeq | None = None
+
+
+LayerName = Literal["costmap", "particles"]
+
+
+class LayersCommand(_Msg):
+    """The map layers this client wants streamed (``layers`` messages); [] stops them.
+
+    A view subscription, allowed for observers too (it commands nothing)."""
+
+    type: Literal["layers"] = "layers"
+    layers: list[LayerName] = Field(default_factory=list, max_length=8)
+    seq: ClientSeq | None = None
+
+
 ClientMessage = Annotated[
     TeleopCommand | GoalCommand | CancelGoalCommand | LoaCommand | PingCommand
-    | TaskAnswerCommand | TakeOverCommand,
+    | TaskAnswerCommand | TakeOverCommand | PoseEstimateCommand | LayersCommand,
     Field(discriminator="type"),
 ]
 CLIENT_MESSAGE: TypeAdapter[ClientMessage] = TypeAdapter(ClientMessage)
 CLIENT_TYPES = frozenset(
-    ("teleop", "goal", "cancel_goal", "loa", "ping", "task_answer", "take_over"))
-DRIVER_ONLY = frozenset(("teleop", "goal", "cancel_goal", "loa", "task_answer"))
+    ("teleop", "goal", "cancel_goal", "loa", "ping", "task_answer", "take_over",
+     "pose_estimate", "layers"))
+DRIVER_ONLY = frozenset(("teleop", "goal", "cancel_goal", "loa", "task_answer", "pose_estimate"))
 
 
 class ProtocolError(Exception):

@@ -99,6 +99,9 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-port", type=int, default=0, metavar="PORT",
                         help="first port of the robot-camera views (one per watched session; "
                              "default: any free port). Publish these from a container.")
+    parser.add_argument("--camera-max-views", type=int, default=4, metavar="N",
+                        help="sessions that may show a robot-camera view at once (default 4; "
+                             "a view is freed when its last viewer leaves)")
     parser.add_argument("--db", default=None,
                         help="experiment database (SQLite; default under the user data dir)")
     parser.add_argument("--token", dest="experimenter_token", default=None,
@@ -113,6 +116,7 @@ def serve_from_args(args: argparse.Namespace) -> int:
                switcher=args.switcher, open_browser=args.open_browser, seed=args.seed,
                sim_rate_hz=args.sim_rate_hz, web_dir=args.web_dir, log_level=args.log_level,
                time_scale=args.time_scale, camera=args.camera, camera_port=args.camera_port,
+               camera_max_views=args.camera_max_views,
                **_experiment_args(args))
     return 0
 

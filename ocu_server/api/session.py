@@ -33,6 +33,7 @@ from ocu_server.api.encode import (
     state_message,
     switcher_json,
 )
+from ocu_server.api.layers import LAYER_RATE_HZ, layers_message
 from ocu_server.api.protocol import (
     ArenaMsg,
     CancelGoalCommand,
@@ -40,11 +41,13 @@ from ocu_server.api.protocol import (
     ErrorMessage,
     GoalCommand,
     HelloMessage,
+    LayersCommand,
     LimitsMsg,
     LoaCommand,
     PathMsg,
     PingCommand,
     PongMessage,
+    PoseEstimateCommand,
     Role,
     RoleMessage,
     ScanMsg,
@@ -66,7 +69,7 @@ LOAS = ["stop", "teleoperation", "autonomy"]
 CLOSE_SESSION_GONE = 4410
 # Trial events that answer one client's request: sent to that client as an ``error``.
 REFUSALS = {"loa_refused": "LOA request", "task_answer_refused": "task answer",
-            "input_rejected": "input"}
+            "input_rejected": "input", "pose_estimate_refused": "pose estimate"}
 CLOSE_TOO_SLOW = 4008
 SEND_TIMEOUT_S = 10.0  # a frame not written by then: the client stopped reading
 
@@ -91,6 +94,7 @@ class ClientConn:
         self.sent_states = 0
         self.dropped_states = 0
         self.connected_at = time.time()
+        self.layers: frozenset[str] = frozenset()  # map layers it subscribed to (``layers``)
 
     def send(self, text: str, droppable: bool = False) -> None:
         """Queue one text frame (non-blocking)."""
@@ -176,7 +180,7 @@ class _Pending:
             return OperatorInput(teleop=teleop), None, ref
         a = action.inp
         inp = OperatorInput(teleop=teleop, goal=a.goal, cancel_goal=a.cancel_goal, loa=a.loa,
-                            task_answer=a.task_answer)
+                            task_answer=a.task_answer, pose_estimate=a.pose_estimate)
         refs = [r for r in (ref, action.ref) if r is not None]
         return inp, action, max(refs) if refs else None
 
@@ -327,6 +331,33 @@ class Session:
                 continue
             frames.extend((m.model_dump_json(), False) for m in event_messages(ev))
         self._downlink(frames, state.comms)
+        self._publish_layers(state)
+
+    def _publish_layers(self, state: TrialState) -> None:
+        """``layers`` frames (~``LAYER_RATE_HZ``) to the clients that subscribed to layers, after
+        this tick's state (same weak-comms delay); droppable like state frames."""
+        every = max(1, round(1.0 / (LAYER_RATE_HZ * self.dt)))
+        if state.tick % every:
+            return
+        cache: dict[frozenset[str], str] = {}
+        targets = [c for c in self.clients.values() if c.layers]
+        for c in targets:
+            if c.layers not in cache:
+                msg = layers_message(self.trial, state.t, c.layers)
+                cache[c.layers] = msg.model_dump_json(exclude_unset=True)
+        if not targets:
+            return
+        loop = asyncio.get_running_loop()
+
+        def deliver() -> None:
+            for c in targets:
+                if c.id in self.clients:
+                    c.send(cache[c.layers], True)
+
+        if self._last_due <= loop.time():
+            deliver()
+        else:
+            loop.call_at(self._last_due, deliver)
 
     def _refused(self, ev: Event, action: _Action | None) -> None:
         """Tell the client whose request this was (else the driver) why it was refused."""
@@ -420,6 +451,9 @@ class Session:
         if isinstance(msg, TakeOverCommand):
             self.take_over(c)
             return []
+        if isinstance(msg, LayersCommand):  # a view subscription: observers may too
+            c.layers = frozenset(msg.layers)
+            return []
         ref = msg.seq
         if c.id != self.driver:
             return [ErrorMessage(code="not_driver", ref=ref,
@@ -448,6 +482,13 @@ class Session:
                                      message=f"goal ({msg.x}, {msg.y}) is outside the map "
                                              f"[{x0}, {x1}] x [{y0}, {y1}] m")]
             action = OperatorInput(goal=Pose2D(msg.x, msg.y, wrap_angle(msg.theta)))
+        elif isinstance(msg, PoseEstimateCommand):
+            x0, y0, x1, y1 = self._bounds
+            if not (x0 <= msg.x <= x1 and y0 <= msg.y <= y1):
+                return [ErrorMessage(code="out_of_map", ref=ref,
+                                     message=f"pose estimate ({msg.x}, {msg.y}) is outside the "
+                                             f"map [{x0}, {x1}] x [{y0}, {y1}] m")]
+            action = OperatorInput(pose_estimate=Pose2D(msg.x, msg.y, wrap_angle(msg.theta)))
         elif isinstance(msg, CancelGoalCommand):
             action = OperatorInput(cancel_goal=True)
         elif isinstance(msg, LoaCommand):

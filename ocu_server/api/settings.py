@@ -56,6 +56,7 @@ class ServerSettings(BaseModel):
     open_browser: bool = False
     camera: bool = True  # the robot-camera view (``api/camera.py``, needs the optional viser)
     camera_port: int = Field(0, ge=0, le=65535)  # 0: any free port; else first of fixed ports
+    camera_max_views: int = Field(4, ge=1, le=64)  # sessions with a camera view at once
     log_level: str = "info"
     # Experiments (``api/experimenter.py``): the SQLite file (None: the user's data directory)
     # and the console's bearer token (None: ``$OCU_SIM_TOKEN``, else a random one at start-up).

@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from ocu_server.arena import Arena
-from ocu_server.geometry import ZERO_TWIST, Pose2D, Twist2D
+from ocu_server.geometry import ZERO_TWIST, Pose2D, Twist2D, wrap_angle
 from ocu_server.nav.localization import ParticleFilter
 from ocu_server.nav.navigator import Navigator
 from ocu_server.sim.clock import SimClock
@@ -51,6 +51,11 @@ from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.types import NO_INPUT, Event, OperatorInput, ScanSnapshot, TrialState
 
 _GOAL_IDLE = "idle"
+# Spread of the particles after an operator's pose estimate: ROS amcl's default initial
+# covariance (initial_cov_xx = yy = 0.5 * 0.5 m^2, initial_cov_aa = (pi / 12)^2 rad^2), which is
+# also what RViz's "2D Pose Estimate" tool publishes.
+POSE_ESTIMATE_STD_XY = 0.5
+POSE_ESTIMATE_STD_THETA = math.pi / 12
 
 
 def decision_dict(d: SwitchDecision) -> dict[str, Any]:
@@ -137,6 +142,8 @@ class Trial:
         self._cmd: Twist2D = ZERO_TWIST
         self._goal: Pose2D | None = None
         self._goal_status: str = _GOAL_IDLE
+        self._goal_id = 0  # increments per set_goal: each goal's outcome is reported once
+        self._status_goal_id = 0  # the goal whose status ``_goal_status`` is
         self._estimate = start
         self._scan: ScanSnapshot | None = None
         self._error = 0.0
@@ -272,6 +279,8 @@ class Trial:
             self.cancel_goal(t)
         if inp.goal is not None:
             self.set_goal(t, inp.goal)
+        if inp.pose_estimate is not None:
+            self.reset_localisation(t, inp.pose_estimate)
         if inp.teleop is not None:
             v, w = inp.teleop.v, inp.teleop.w
             if not _finite(v, w):
@@ -321,8 +330,10 @@ class Trial:
 
     def set_goal(self, t: float, goal: Pose2D) -> str:
         """Give the robot (and the expert) a new goal; returns the goal status."""
+        self._goal_id += 1
         if not _finite(goal.x, goal.y, goal.theta):
-            self._emit(t, "goal_status", status="rejected", reason="goal is not finite")
+            self._emit(t, "goal_status", status="rejected", reason="goal is not finite",
+                       goal_id=self._goal_id)
             return "rejected"
         self._goal = goal
         self.autonomy.set_goal(goal, self._estimate)
@@ -335,6 +346,28 @@ class Trial:
             status = self.autonomy.status
         self._set_goal_status(t, status, reason)
         return status
+
+    def reset_localisation(self, t: float, pose: Pose2D, std_xy: float = POSE_ESTIMATE_STD_XY,
+                           std_theta: float = POSE_ESTIMATE_STD_THETA) -> bool:
+        """The operator's "2D Pose Estimate": re-initialise the particle filter around ``pose``
+        (Gaussian spread ``std_xy`` m, ``std_theta`` rad); emits ``pose_estimate`` or, without
+        a particle filter (``localisation: truth``) or for a non-finite pose,
+        ``pose_estimate_refused``."""
+        if not _finite(pose.x, pose.y, pose.theta):
+            self._emit(t, "pose_estimate_refused", reason="pose is not finite")
+            return False
+        if self.localiser is None:
+            self._emit(t, "pose_estimate_refused",
+                       reason="this trial localises with the true pose (no particle filter)")
+            return False
+        pose = Pose2D(pose.x, pose.y, wrap_angle(pose.theta))
+        self.localiser.reset(pose, std_xy, std_theta)
+        self._estimate = self.localiser.estimate()
+        if self._goal is not None and self.goal_active and self.mux.loa == Loa.AUTONOMY:
+            self.autonomy.set_goal(self._goal, self._estimate)  # re-plan from the new belief
+        self._emit(t, "pose_estimate", x=pose.x, y=pose.y, theta=pose.theta, std_xy=std_xy,
+                   std_theta=std_theta)
+        return True
 
     def cancel_goal(self, t: float) -> None:
         if self._goal is None or self._goal_status != "active":
@@ -372,12 +405,16 @@ class Trial:
 
     def _set_goal_status(self, t: float, status: str, reason: str | None = None) -> None:
         status = str(status)  # plain str, also for StrEnum values
-        if status == self._goal_status and status != "active":
+        # A repeated status of the *same* goal is suppressed; a new goal always reports.
+        if (status == self._goal_status and status != "active"
+                and self._status_goal_id == self._goal_id):
             return
         self._goal_status = status
+        self._status_goal_id = self._goal_id
         g = self._goal
         self._emit(t, "goal_status", status=status, reason=reason,
-                   goal=None if g is None else {"x": g.x, "y": g.y, "theta": g.theta})
+                   goal=None if g is None else {"x": g.x, "y": g.y, "theta": g.theta},
+                   goal_id=self._goal_id)
 
     def _sense(self, t: float, pose: Pose2D) -> None:
         cfg = self.config.laser

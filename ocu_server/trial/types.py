@@ -21,7 +21,8 @@ class OperatorInput:
 
     ``teleop`` is a new joystick/keyboard command (held by the Trial until replaced or until the
     deadman timeout expires); ``goal`` a click-to-goal; ``loa`` an LOA button press;
-    ``task_answer`` an answer to the current secondary-task prompt.
+    ``task_answer`` an answer to the current secondary-task prompt; ``pose_estimate`` an
+    operator's "2D Pose Estimate" (re-initialise the localisation around that pose).
     """
 
     teleop: Twist2D | None = None
@@ -29,6 +30,7 @@ class OperatorInput:
     cancel_goal: bool = False
     loa: str | None = None
     task_answer: dict[str, Any] | None = None
+    pose_estimate: Pose2D | None = None
 
 
 NO_INPUT = OperatorInput()
