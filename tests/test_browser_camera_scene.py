@@ -195,7 +195,7 @@ def test_browser_camera_endpoint_disabled_and_unknown_session() -> None:
         r = client.get("/api/sessions/default/camera")
         assert r.status_code == 200
         assert r.json() == {"enabled": False, "url": None, "port": None,
-                            "reason": "camera disabled (--no-camera)"}
+                            "reason": "camera disabled (--no-camera)", "clients": None}
         assert client.get("/api/sessions/nope/camera").status_code == 404
 
 

@@ -4,13 +4,18 @@
 import { Alerts } from "./alerts.js";
 import { CameraView } from "./camera.js";
 import { Connection } from "./connection.js";
-import { MapView } from "./mapview.js";
+import { DEFAULT_LAYERS, MapView } from "./mapview.js";
 import { StatusPanel, TaskPanel, WhyPanel } from "./panels.js";
 import { Teleop } from "./teleop.js";
 import { TlxDialog } from "./tlx.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
+// An observer page, or one embedded in another page (the experimenter console's watch view),
+// never takes the keyboard focus: the person at that screen is typing elsewhere.
+const PASSIVE_FOCUS = window.top !== window.self || params.get("role") === "observer";
+const LAYERS_KEY = "ocu-sim.layers";
+const SERVER_LAYERS = ["costmap", "particles"];  // layers whose data the server streams
 
 const ui = {
   conn: null,
@@ -83,7 +88,7 @@ function join(sessionId) {
   $("participant-label").textContent = participant ? `participant ${participant}` : "";
   $("start").hidden = true;
   $("app").hidden = false;
-  $("map").focus({ preventScroll: true });
+  if (!PASSIVE_FOCUS && !observer) $("map").focus({ preventScroll: true });
   ui.conn = new Connection(sessionId, {
     observer,
     onMessage,
@@ -95,25 +100,36 @@ function join(sessionId) {
 }
 
 // ------------------------------------------------------------------ console
-const alerts = new Alerts($("toasts"));
+const alerts = new Alerts($("toasts"), { banner: $("loa-banner"), announcer: $("sr-alert") });
 const statusPanel = new StatusPanel();
 const whyPanel = new WhyPanel();
 const taskPanel = new TaskPanel((answer) => command({ type: "task_answer", answer }));
 const map = new MapView($("map"), {
   onGoal: (x, y, theta) => {
-    if (command({ type: "goal", x: r4(x), y: r4(y), theta: r4(theta) })) {
-      alerts.toast({ title: "Goal sent", body: `x ${x.toFixed(2)}  y ${y.toFixed(2)}  heading ${(theta * 180 / Math.PI).toFixed(0)}°`, ms: 2500 });
-    }
+    // No toast here: the server's answer (goal_status or an error) is the goal's one outcome.
+    command({ type: "goal", x: r4(x), y: r4(y), theta: r4(theta) });
+  },
+  onPoseEstimate: (x, y, theta) => {
+    command({ type: "pose_estimate", x: r4(x), y: r4(y), theta: r4(theta) });
+  },
+  onToolChange: (tool) => {
+    $("btn-pose").setAttribute("aria-pressed", String(tool === "pose"));
+    $("map-hint").textContent = tool === "pose"
+      ? "2D Pose Estimate: drag where the robot really is, towards its heading · Esc cancels"
+      : "drag to set a goal · right-drag to pan · Enter: keyboard goal";
+    $("map").classList.toggle("pose-tool", tool === "pose");
   },
   onFollowChange: (on) => $("btn-follow").setAttribute("aria-pressed", String(on)),
 });
-const camera = new CameraView($("camera"), $("camera-off"), $("camera-state"), $("map"));
+const camera = new CameraView($("camera"), $("camera-off"), $("camera-state"), $("map"),
+  { grabFocus: !PASSIVE_FOCUS && params.get("role") !== "observer" });
 const teleop = new Teleop({
   send: (v, w) => {
     if (ui.role === "driver" && ui.conn) ui.conn.send({ type: "teleop", v, w });
   },
   onLoa: (loa) => requestLoa(loa),
   onSource: (src) => { $("st-input").textContent = src; updateDriveHint(); },
+  onPads: (pads) => { ui.pads = pads; updateDriveHint(); },
 });
 ui.map = map;
 ui.teleop = teleop;
@@ -153,14 +169,76 @@ $("btn-fit").addEventListener("click", (e) => { map.setFollow(false); map.fit();
 $("btn-zoom-in").addEventListener("click", (e) => { map.zoom(1.4); e.target.blur(); });
 $("btn-zoom-out").addEventListener("click", (e) => { map.zoom(1 / 1.4); e.target.blur(); });
 $("btn-cancel-goal").addEventListener("click", (e) => { command({ type: "cancel_goal" }); e.target.blur(); });
+$("btn-pose").addEventListener("click", (e) => {
+  map.setTool(map.tool === "pose" ? "goal" : "pose");
+  e.target.blur();
+  $("map").focus({ preventScroll: true });
+});
 window.addEventListener("keydown", (e) => {
-  if (e.code === "KeyF" && !e.repeat && !(e.target instanceof HTMLInputElement)) map.setFollow(!map.follow);
+  if (e.repeat || e.ctrlKey || e.metaKey || e.altKey) return;
+  if (e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement) return;
+  if (e.code === "KeyF") map.setFollow(!map.follow);
+  else if (e.code === "KeyP") map.setTool(map.tool === "pose" ? "goal" : "pose");
+  else if (e.code === "Escape" && map.tool === "pose") map.setTool("goal");
 });
 
+// ------------------------------------------------------------------ layers (persisted)
+function loadLayers() {
+  try {
+    const saved = JSON.parse(localStorage.getItem(LAYERS_KEY) || "{}");
+    const out = { ...DEFAULT_LAYERS };
+    for (const k of Object.keys(DEFAULT_LAYERS)) if (typeof saved[k] === "boolean") out[k] = saved[k];
+    return out;
+  } catch {
+    return { ...DEFAULT_LAYERS };
+  }
+}
+
+function sendLayers() {
+  // A view subscription (allowed for observers): not a driver command.
+  if (!ui.conn) return;
+  ui.conn._raw({ type: "layers", layers: SERVER_LAYERS.filter((k) => ui.layers[k]) });
+}
+
+ui.layers = loadLayers();
+map.setLayers(ui.layers);
+for (const box of document.querySelectorAll("#layers-menu input[data-layer]")) {
+  box.checked = ui.layers[box.dataset.layer];
+  box.addEventListener("change", () => {
+    ui.layers = { ...ui.layers, [box.dataset.layer]: box.checked };
+    try { localStorage.setItem(LAYERS_KEY, JSON.stringify(ui.layers)); } catch { /* private mode */ }
+    map.setLayers(ui.layers);
+    if (SERVER_LAYERS.includes(box.dataset.layer)) sendLayers();
+  });
+}
+$("btn-layers").addEventListener("click", () => {
+  const menu = $("layers-menu");
+  menu.hidden = !menu.hidden;
+  $("btn-layers").setAttribute("aria-expanded", String(!menu.hidden));
+});
+
+const CONN_WORDS = { open: "connected", connecting: "connecting", reconnecting: "connection lost, reconnecting",
+  closed: "disconnected", stale: "no data from the robot" };
+let lastAnnouncedConn = null;
+
+/** Say a connection change once (polite live region). */
+function announceConn(state, detail) {
+  if (state === lastAnnouncedConn) return;
+  lastAnnouncedConn = state;
+  $("sr-status").textContent = `Connection: ${CONN_WORDS[state] || state}${detail ? ` (${detail})` : ""}`;
+}
+
+let everOpen = false;
 function setConnState(state, detail) {
   $("conn").dataset.state = state;
   $("conn-text").textContent = detail ? `${state}: ${detail}` : state;
-  if (state !== "open") teleop.releaseAll();
+  announceConn(state, detail);
+  if (state !== "open") { teleop.releaseAll(); camera.setLink(false); }
+  if (state === "open") {
+    // A reconnect (e.g. after a server restart): the camera server may be a new one.
+    if (everOpen && ui.sessionId) camera.start(ui.sessionId);
+    everOpen = true;
+  }
 }
 
 function setRole(role) {
@@ -174,6 +252,16 @@ function setRole(role) {
 function updateDriveHint() {
   const hint = $("drive-hint");
   const driving = teleop.source !== "—";
+  const badPads = (ui.pads && ui.pads.unsupported) || [];
+  if (badPads.length) {
+    hint.textContent = `Gamepad “${badPads[0]}” is not supported: the browser gives it no `
+      + "standard button mapping, so it is ignored. Use a pad the browser maps as standard "
+      + "(most Xbox/PlayStation pads over USB), or remap it (e.g. Steam Input / SDL).";
+    hint.hidden = false;
+    hint.dataset.kind = "gamepad";
+    return;
+  }
+  delete hint.dataset.kind;
   if (driving && ui.loa && ui.loa !== "teleoperation") {
     hint.textContent = `Drive input ignored: the LOA is ${ui.loa}. Press 1 (gamepad Y) for teleoperation.`;
     hint.hidden = false;
@@ -186,7 +274,10 @@ function updateDriveHint() {
 }
 
 async function onHello(m) {
+  const reconnect = ui.hello !== null;
   ui.hello = m;
+  if (reconnect) map.clearTrail();  // the robot may be somewhere else now (a restart)
+  sendLayers();
   setRole(m.role);
   teleop.setLimits(m.limits);
   $("session-label").textContent = `session ${m.session} · arena ${m.arena.name} · ${m.mode.toUpperCase()} · switcher ${m.switcher}`;
@@ -209,9 +300,15 @@ setInterval(() => {
   if (age > STALE_MS) {
     conn.dataset.state = "stale";
     $("conn-text").textContent = `no data for ${(age / 1000).toFixed(1)} s`;
-  } else if (conn.dataset.state === "stale") {
-    conn.dataset.state = "open";
-    $("conn-text").textContent = "open";
+    announceConn("stale", "");
+    camera.setLink(false);
+  } else {
+    if (conn.dataset.state === "stale") {
+      conn.dataset.state = "open";
+      $("conn-text").textContent = "open";
+      announceConn("open", "");
+    }
+    camera.setLink(true);
   }
 }, 250);
 
@@ -222,13 +319,39 @@ function onState(s) {
   map.setState(s);
   statusPanel.update(s);
   whyPanel.update(s);
+  updateHud(s);
   updateDriveHint();
+}
+
+/** The camera overlay: LOA, speed (m/s) and heading (deg, map frame, CCW from +x). */
+function updateHud(s) {
+  const loa = $("hud-loa");
+  if (loa.dataset.loa !== s.loa) {
+    loa.dataset.loa = s.loa;
+    loa.textContent = s.loa === "stop" ? "STOPPED" : s.loa;
+  }
+  $("hud-speed").textContent = `${s.velocity.v.toFixed(2)} m/s`;
+  const deg = ((s.pose.theta * 180 / Math.PI) % 360 + 360) % 360;
+  $("hud-heading").textContent = `${deg.toFixed(0)}°`;
+}
+
+// One outcome toast per goal: the server numbers goals (goal_id) and reports each status once.
+const GOAL_OUTCOMES = { succeeded: "info", aborted: "warning", rejected: "warning", cancelled: "info" };
+const goalOutcomesShown = new Set();
+function goalOutcome(m) {
+  if (!(m.status in GOAL_OUTCOMES)) return;
+  const key = m.goal_id != null ? `id:${m.goal_id}` : `t:${m.t}:${m.status}`;
+  if (goalOutcomesShown.has(key)) return;
+  goalOutcomesShown.add(key);
+  alerts.toast({ title: `Goal ${m.status}`, body: (m.details && m.details.reason) || "",
+    kind: GOAL_OUTCOMES[m.status], ms: 4000 });
 }
 
 const ERROR_TITLES = {
   loa_refused: "LOA change refused",
   not_driver: "You are observing",
-  out_of_map: "Goal outside the map",
+  out_of_map: "Outside the map",
+  pose_estimate_refused: "Pose estimate refused",
   rate_limited: "Too many messages",
 };
 
@@ -247,17 +370,14 @@ function onMessage(m) {
       whyPanel.loaChanged(m);
       break;
     case "alert": alerts.alert(m); break;
-    case "goal_status":
-      if (["succeeded", "aborted", "rejected"].includes(m.status)) {
-        alerts.toast({ title: `Goal ${m.status}`, body: (m.details && m.details.reason) || "",
-          kind: m.status === "succeeded" ? "info" : "warning", ms: 4000 });
-      }
-      break;
+    case "goal_status": goalOutcome(m); break;
+    case "layers": map.setLayerData(m); break;
     case "collision":
       alerts.toast({ title: "Collision", body: `total ${m.count ?? "?"}`, kind: "error", ms: 3000 });
       break;
     case "task_prompt":
       if (m.prompt && m.prompt.kind === "tlx") {
+        taskPanel.hide();  // the trial is over: no secondary task stays open
         // The questionnaire is the participant's (the driver); observers are only told.
         if (ui.role === "driver") { teleop.releaseAll(); tlx.show(m.prompt); }
         else alerts.toast({ title: "Trial ended", body: "the participant fills in the NASA-TLX", ms: 6000 });
@@ -266,6 +386,12 @@ function onMessage(m) {
       }
       break;
     case "event":
+      if (m.name === "trial_end") taskPanel.hide();
+      if (m.name === "pose_estimate") {
+        alerts.toast({ title: "Pose estimate set",
+          body: `localisation re-initialised at x ${m.data.x.toFixed(2)} y ${m.data.y.toFixed(2)}`,
+          ms: 3000 });
+      }
       if (m.name === "task_answer_refused") {
         alerts.toast({ title: "Answer not accepted", body: (m.data && m.data.reason) || "",
           kind: "warning", ms: 4000 });

@@ -1,8 +1,11 @@
 // The map view: static map (drawn once into an offscreen canvas, then composited), laser points,
 // global path, goal arrow, robot footprint with heading and a short trail. Pan (right/middle drag
 // or Shift+drag), zoom (wheel, around the cursor), follow the robot. Left press + drag sets a
-// navigation goal: the press is the position, the drag direction the heading (RViz "2D Nav Goal").
-// World frame: x right, y up (m); the screen y axis points down.
+// navigation goal: the press is the position, the drag direction the heading (RViz "2D Nav Goal");
+// with the pose tool (P) the same drag is a "2D Pose Estimate". Keyboard goal: Enter on the
+// focused map shows a cursor (arrows move it, R/F rotate, Enter sets, Escape cancels).
+// Layers (RViz displays): local costmap (RViz "costmap" colours), global plan, laser, 1 m grid,
+// particle cloud. World frame: x right, y up (m); the screen y axis points down.
 
 export const COLORS = {
   outside: "#3b4048",
@@ -11,7 +14,11 @@ export const COLORS = {
   goal: "rgb(47, 107, 255)",
   robotFill: "rgba(242, 169, 59, 0.55)",
   robotLine: "rgb(242, 169, 59)",
-  estimate: "rgba(255, 255, 255, 0.55)",
+  estimate: "rgb(0, 120, 150)",  // dark cyan: visible on white free space and grey unknown
+  pose: "rgba(22, 163, 74, 0.9)",  // the pose-estimate drag arrow (green, as RViz)
+  particle: "rgb(220, 38, 127)",
+  grid: "rgba(120, 130, 145, 0.55)",
+  cursor: "rgb(217, 70, 239)",
   trail: "rgba(242, 169, 59, 0.5)",
   waypoint: "rgb(168, 85, 247)",
   drag: "rgba(47, 107, 255, 0.85)",
@@ -22,7 +29,23 @@ const FOOTPRINT = [[0.22, 0.21], [0.22, -0.21], [-0.23, -0.21], [-0.23, 0.21]];
 const TRAIL_MAX = 240;       // points kept (~ the last 12 m at 5 cm spacing)
 const TRAIL_STEP_M = 0.05;   // minimum spacing between trail points
 const DRAG_MIN_PX = 8;       // a drag shorter than this sets no heading
+const CURSOR_STEP_M = 0.1;   // keyboard cursor step (Shift: 5x)
+const CURSOR_TURN = Math.PI / 12;  // R/F heading step (15 deg)
+export const DEFAULT_LAYERS = { costmap: false, plan: true, laser: true, grid: false,
+  particles: false };
 
+/** RViz's "costmap" colour scheme for a costmap_2d cost (0..255): [r, g, b, a]. The cost is
+ * first translated to an occupancy value as costmap_2d's publisher does (253 -> 99 inscribed,
+ * 254 -> 100 lethal, 255 -> -1 unknown, 1..252 -> 1..98), then coloured as RViz's palette:
+ * free transparent, 1..98 blue -> red, 99 cyan, 100 purple, unknown transparent here. */
+export function costmapColour(cost) {
+  if (cost === 0 || cost === 255) return [0, 0, 0, 0];
+  if (cost === 254) return [255, 0, 255, 255];
+  if (cost === 253) return [0, 255, 255, 255];
+  const occ = 1 + Math.floor((97 * (cost - 1)) / 251);
+  const v = Math.floor((255 * occ) / 100);
+  return [v, 0, 255 - v, 255];
+}
 export class MapView {
   /**
    * @param {HTMLCanvasElement} canvas
@@ -33,6 +56,13 @@ export class MapView {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.onGoal = opts.onGoal;
+    this.onPoseEstimate = opts.onPoseEstimate || (() => {});
+    this.onToolChange = opts.onToolChange || (() => {});
+    this.layers = { ...DEFAULT_LAYERS };
+    this.costmap = null;      // {img: canvas, x0, y0, w, h} of the latest costmap layer
+    this.particles = [];
+    this.tool = "goal";       // 'goal' | 'pose' (one pose estimate, then back to goals)
+    this.cursor = null;       // keyboard goal cursor {x, y, theta} (world)
     this.onFollowChange = opts.onFollowChange || (() => {});
     this.map = null;          // {img: offscreen canvas, x0, y0, w, h (m)}
     this.waypoints = {};
@@ -49,7 +79,9 @@ export class MapView {
     this.dpr = 1;
     this._fitted = false;
     this.userView = false;    // the operator panned/zoomed: keep the view on resize
+    this._win = [window.innerWidth, window.innerHeight];
     this._bindInput();
+    this._bindKeys();
     new ResizeObserver(() => this._resize()).observe(canvas);
     this._resize();
     const loop = () => {
@@ -114,6 +146,43 @@ export class MapView {
 
   clearTrail() { this.trail = []; this.dirty = true; }
 
+  setLayers(layers) { this.layers = { ...DEFAULT_LAYERS, ...layers }; this.dirty = true; }
+
+  /** A `layers` message: decode the costmap into an RViz-coloured image; keep the cloud. */
+  setLayerData(msg) {
+    if ("particles" in msg) this.particles = msg.particles || [];
+    if ("costmap" in msg) {
+      const c = msg.costmap;
+      if (!c) {
+        this.costmap = null;
+      } else {
+        const raw = atob(c.data_base64);
+        const img = document.createElement("canvas");
+        img.width = c.width;
+        img.height = c.height;
+        const g = img.getContext("2d");
+        const data = g.createImageData(c.width, c.height);
+        for (let row = 0; row < c.height; row++) {
+          for (let col = 0; col < c.width; col++) {
+            // Row 0 of the costmap is the lowest y: flip into image rows (row 0 = top).
+            const [r, gg, b, a] = costmapColour(raw.charCodeAt(row * c.width + col));
+            const k = ((c.height - 1 - row) * c.width + col) * 4;
+            data.data[k] = r; data.data[k + 1] = gg; data.data[k + 2] = b; data.data[k + 3] = a;
+          }
+        }
+        g.putImageData(data, 0, 0);
+        this.costmap = { img, x0: c.origin_x, y0: c.origin_y, w: c.width * c.resolution,
+          h: c.height * c.resolution };
+      }
+    }
+    this.dirty = true;
+  }
+
+  setTool(tool) {
+    this.tool = tool === "pose" ? "pose" : "goal";
+    this.onToolChange(this.tool);
+    this.dirty = true;
+  }
   setFollow(on) {
     this.follow = !!on;
     if (this.follow && this.state) {
@@ -160,12 +229,81 @@ export class MapView {
 
   _resize() {
     const r = this.canvas.getBoundingClientRect();
+    const oldW = this.cssW;
+    const oldH = this.cssH;
     this.dpr = window.devicePixelRatio || 1;
     this.cssW = Math.max(1, r.width);
     this.cssH = Math.max(1, r.height);
     this.canvas.width = Math.round(this.cssW * this.dpr);
     this.canvas.height = Math.round(this.cssH * this.dpr);
-    if (this.map && (!this._fitted || (!this.userView && !this.follow))) this.fit();
+    // Re-fit only when the window itself changed size; a panel opening inside the page (the
+    // task panel) keeps the map still: the world point under the top-left corner stays put.
+    const win = [window.innerWidth, window.innerHeight];
+    const windowChanged = win[0] !== this._win[0] || win[1] !== this._win[1];
+    this._win = win;
+    if (this.map && (!this._fitted || (windowChanged && !this.userView && !this.follow))) {
+      this.fit();
+    } else if (!this.follow && this._fitted) {
+      this.view.cx += (this.cssW - oldW) / (2 * this.view.scale);
+      this.view.cy -= (this.cssH - oldH) / (2 * this.view.scale);
+    }
+    this.dirty = true;
+  }
+
+  // ------------------------------------------------------------------ keyboard goal cursor
+  /** Keys on the focused map; the cursor's keys never reach teleop while it is shown. */
+  _bindKeys() {
+    this.canvas.addEventListener("keydown", (e) => {
+      if (e.ctrlKey || e.metaKey || e.altKey) return;
+      if (e.code === "Enter" || e.code === "NumpadEnter") {
+        e.preventDefault();
+        e.stopPropagation();
+        if (e.repeat) return;
+        if (this.cursor) {
+          const c = this.cursor;
+          this.cursor = null;
+          if (this.tool === "pose") { this.setTool("goal"); this.onPoseEstimate(c.x, c.y, c.theta); }
+          else this.onGoal(c.x, c.y, c.theta);
+        } else {
+          this.startCursor();
+        }
+        this.dirty = true;
+        return;
+      }
+      if (!this.cursor) return;
+      const step = CURSOR_STEP_M * (e.shiftKey ? 5 : 1);
+      const moves = { ArrowUp: [0, step], ArrowDown: [0, -step], ArrowLeft: [-step, 0],
+        ArrowRight: [step, 0] };
+      if (moves[e.code]) {
+        this.cursor.x += moves[e.code][0];
+        this.cursor.y += moves[e.code][1];
+      } else if (e.code === "KeyR") {
+        this.cursor.theta = wrap(this.cursor.theta + CURSOR_TURN);
+      } else if (e.code === "KeyF") {
+        this.cursor.theta = wrap(this.cursor.theta - CURSOR_TURN);
+      } else if (e.code === "Escape") {
+        this.cursor = null;
+      } else if (e.code === "Space") {
+        this.cursor = null;  // Space still stops: drop the cursor and let teleop see the key
+        this.dirty = true;
+        return;
+      } else if (!["KeyW", "KeyA", "KeyS", "KeyD"].includes(e.code)) {
+        return;  // other keys (LOA digits, ...) keep working
+      }
+      // (W/A/S/D fall through: swallowed, no driving while the cursor is shown)
+      e.preventDefault();
+      e.stopPropagation();
+      this.dirty = true;
+    });
+    this.canvas.addEventListener("blur", () => { if (this.cursor) { this.cursor = null; this.dirty = true; } });
+  }
+
+  /** Show the keyboard cursor at the robot (or the map centre), facing the robot's heading. */
+  startCursor() {
+    const p = this.state ? this.state.pose : null;
+    const m = this.map;
+    this.cursor = p ? { x: p.x, y: p.y, theta: p.theta }
+      : { x: m ? m.x0 + m.w / 2 : 0, y: m ? m.y0 + m.h / 2 : 0, theta: 0 };
     this.dirty = true;
   }
 
@@ -176,6 +314,7 @@ export class MapView {
     c.addEventListener("pointerdown", (e) => {
       const [sx, sy] = this._local(e);
       c.setPointerCapture(e.pointerId);
+      this.cursor = null;
       if (e.button === 0 && !e.shiftKey) {
         const [wx, wy] = this.toWorld(sx, sy);
         this.drag = { mode: "goal", sx, sy, wx, wy, ex: sx, ey: sy };
@@ -210,16 +349,24 @@ export class MapView {
       const [sx, sy] = this._local(e);
       const dx = sx - d.sx;
       const dy = sy - d.sy;
+      const pose = this.tool === "pose";
       let theta;
       if (Math.hypot(dx, dy) >= DRAG_MIN_PX) {
         theta = Math.atan2(-dy, dx);  // screen y is down, world y is up
+      } else if (pose) {
+        theta = this.state ? this.state.pose_estimate.theta : 0;  // keep the believed heading
       } else if (this.state) {
         // A plain click: face along the way from the robot to the goal.
         theta = Math.atan2(d.wy - this.state.pose.y, d.wx - this.state.pose.x);
       } else {
         theta = 0;
       }
-      this.onGoal(d.wx, d.wy, theta);
+      if (pose) {
+        this.setTool("goal");
+        this.onPoseEstimate(d.wx, d.wy, theta);
+      } else {
+        this.onGoal(d.wx, d.wy, theta);
+      }
     };
     c.addEventListener("pointerup", (e) => finish(e, false));
     c.addEventListener("pointercancel", (e) => finish(e, true));
@@ -249,13 +396,21 @@ export class MapView {
       ctx.imageSmoothingEnabled = false;
       ctx.drawImage(m.img, x, y, m.w * s, m.h * s);
     }
+    const L = this.layers;
+    if (L.costmap) this._drawCostmap(ctx);
+    if (L.grid) this._drawGrid(ctx);
     this._drawWaypoints(ctx);
-    this._drawPath(ctx);
+    if (L.plan) this._drawPath(ctx);
     this._drawTrail(ctx);
-    this._drawScan(ctx);
+    if (L.laser) this._drawScan(ctx);
+    if (L.particles) this._drawParticles(ctx);
     const st = this.state;
     if (st) {
-      if (st.pose_estimate) this._drawFootprint(ctx, st.pose_estimate, null, COLORS.estimate);
+      if (st.pose_estimate) {
+        ctx.setLineDash([5, 3]);
+        this._drawFootprint(ctx, st.pose_estimate, null, COLORS.estimate);
+        ctx.setLineDash([]);
+      }
       this._drawFootprint(ctx, st.pose, COLORS.robotFill, COLORS.robotLine);
       if (st.goal && (st.goal_status === "active" || st.goal_status === "idle")) {
         this._drawArrow(ctx, st.goal.x, st.goal.y, st.goal.theta, COLORS.goal, 0.7);
@@ -266,9 +421,63 @@ export class MapView {
       const len = Math.hypot(d.ex - d.sx, d.ey - d.sy);
       const th = len >= DRAG_MIN_PX ? Math.atan2(-(d.ey - d.sy), d.ex - d.sx)
         : (st ? Math.atan2(d.wy - st.pose.y, d.wx - st.pose.x) : 0);
-      this._drawArrow(ctx, d.wx, d.wy, th, COLORS.drag, Math.max(0.7, len / s));
+      this._drawArrow(ctx, d.wx, d.wy, th, this.tool === "pose" ? COLORS.pose : COLORS.drag,
+        Math.max(0.7, len / s));
+    }
+    if (this.cursor) {
+      const c = this.cursor;
+      this._drawArrow(ctx, c.x, c.y, c.theta, this.tool === "pose" ? COLORS.pose : COLORS.cursor, 0.7);
+      const [x, y] = this.toScreen(c.x, c.y);
+      ctx.strokeStyle = COLORS.cursor;
+      ctx.lineWidth = 2;
+      ctx.beginPath();
+      ctx.arc(x, y, 12, 0, 2 * Math.PI);
+      ctx.stroke();
     }
     this._drawScaleBar(ctx);
+  }
+
+  _drawCostmap(ctx) {
+    const c = this.costmap;
+    if (!c) return;
+    const [x, y] = this.toScreen(c.x0, c.y0 + c.h);
+    ctx.save();
+    ctx.globalAlpha = 0.7;  // RViz's default costmap alpha
+    ctx.imageSmoothingEnabled = false;
+    ctx.drawImage(c.img, x, y, c.w * this.view.scale, c.h * this.view.scale);
+    ctx.restore();
+  }
+
+  _drawGrid(ctx) {
+    // 1 m cells aligned with the world origin, over the visible part of the view.
+    const [wx0, wy1] = this.toWorld(0, 0);
+    const [wx1, wy0] = this.toWorld(this.cssW, this.cssH);
+    if (this.view.scale < 4) return;  // a 1 m grid denser than 4 px is noise
+    ctx.strokeStyle = COLORS.grid;
+    ctx.lineWidth = 1;
+    ctx.beginPath();
+    for (let gx = Math.ceil(wx0); gx <= wx1; gx++) {
+      const [sx] = this.toScreen(gx, 0);
+      ctx.moveTo(Math.round(sx) + 0.5, 0); ctx.lineTo(Math.round(sx) + 0.5, this.cssH);
+    }
+    for (let gy = Math.ceil(wy0); gy <= wy1; gy++) {
+      const [, sy] = this.toScreen(0, gy);
+      ctx.moveTo(0, Math.round(sy) + 0.5); ctx.lineTo(this.cssW, Math.round(sy) + 0.5);
+    }
+    ctx.stroke();
+  }
+
+  _drawParticles(ctx) {
+    const len = Math.max(6, Math.min(14, 0.15 * this.view.scale));
+    ctx.strokeStyle = COLORS.particle;
+    ctx.lineWidth = 1.5;
+    ctx.beginPath();
+    for (const [x, y, th] of this.particles) {
+      const [sx, sy] = this.toScreen(x, y);
+      ctx.moveTo(sx, sy);
+      ctx.lineTo(sx + len * Math.cos(th), sy - len * Math.sin(th));
+    }
+    ctx.stroke();
   }
 
   _drawWaypoints(ctx) {
@@ -402,3 +611,5 @@ export class MapView {
     ctx.fillText(`${m} m`, x, y + 6);
   }
 }
+
+function wrap(a) { return Math.atan2(Math.sin(a), Math.cos(a)); }

@@ -2,6 +2,9 @@
 // standard mapping). While the operator drives, a `teleop` command goes out at 20 Hz; when the
 // input returns to rest exactly one zero command follows. Keys are forgotten on key-up, on window
 // blur and when the page is hidden, so the robot can never be left driving by accident.
+// A gamepad is read only when the browser maps it to the W3C "standard" layout
+// (`pad.mapping === "standard"`): on any other mapping the button and axis indices mean
+// something else (A could be STOP), so such a pad is ignored and reported as unsupported.
 
 export const TELEOP_RATE_HZ = 20;
 export const DEADZONE = 0.15;
@@ -31,6 +34,8 @@ export class Teleop {
     this.send = opts.send;
     this.onLoa = opts.onLoa;
     this.onSource = opts.onSource || (() => {});
+    this.onPads = opts.onPads || (() => {});  // ({supported: [ids], unsupported: [ids]})
+    this._padsKey = "";
     this.limits = { max_v: 0.4, max_reverse_v: 0.4, max_w: 0.8 };
     this.held = new Set();
     this.padButtons = new Map();  // gamepad index -> previous pressed states
@@ -91,8 +96,16 @@ export class Teleop {
     const pads = typeof navigator.getGamepads === "function" ? navigator.getGamepads() : [];
     let cmd = null;
     const requests = [];
+    const supported = [];
+    const unsupported = [];
     for (const pad of pads || []) {
       if (!pad || !pad.connected) continue;
+      if (pad.mapping !== "standard") {
+        unsupported.push(pad.id || `gamepad ${pad.index}`);
+        this.padButtons.delete(pad.index);
+        continue;
+      }
+      supported.push(pad.id || `gamepad ${pad.index}`);
       // LOA buttons on the press edge.
       const prev = this.padButtons.get(pad.index) || [];
       const now = pad.buttons.map((b) => (typeof b === "object" ? b.pressed : b > 0.5));
@@ -108,6 +121,11 @@ export class Teleop {
         const v = fwd > 0 ? fwd * this.limits.max_v : fwd * this.limits.max_reverse_v;
         cmd = { v, w: turn * this.limits.max_w };
       }
+    }
+    const key = `${supported.join("|")}#${unsupported.join("|")}`;
+    if (key !== this._padsKey) {
+      this._padsKey = key;
+      this.onPads({ supported, unsupported });
     }
     for (const loa of requests) this.onLoa(loa);
     return cmd;
