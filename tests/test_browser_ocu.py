@@ -183,10 +183,10 @@ def test_browser_gamepad_buttons_switch_loa_and_alert(ocu_factory: Factory) -> N
     tones_before = len(o.page.evaluate("window.__audio.tones"))
     _press_pad(o, 0)  # A = autonomy
     o.wait_state(lambda s: s["loa"] == "autonomy", what="LOA autonomy after gamepad A")
-    # The alert: a visible notification naming the LOA and the initiator, the tone, then speech.
-    toast = o.page.locator(".toast[data-loa=autonomy]").first
-    toast.wait_for(timeout=5000)
-    text = toast.text_content() or ""
+    # The alert: a banner naming the LOA and the initiator, the tone, then speech.
+    banner = o.page.locator("#loa-banner[data-loa=autonomy]")
+    banner.wait_for(timeout=5000)
+    text = banner.text_content() or ""
     assert "AUTONOMY" in text and "operator" in text
     assert o.page.locator("#loa-value").text_content() == "autonomy"
     o.wait_js("window.__speech.some((u) => u.text === 'autonomy')", timeout=5)
@@ -231,6 +231,8 @@ def test_browser_task_prompt_answer(ocu_factory: Factory, cards: bool) -> None:
         trial.step = original_step
         if cards:
             attach_task_content(trial)  # the mental-rotation series of the experiments layer
+        else:
+            trial.tasks.content = None  # a prompt without items (a TaskManager without content)
         trial.trigger_task("mental_rotation")
         return events
 

@@ -29,6 +29,7 @@ export class Alerts {
     this.bannerTimer = null;
     this.currentLoa = null;      // the latest LOA announced (speech for an older one is dropped)
     this.log = [];  // what was announced (for tests and the experimenter)
+    this.toastLog = [];  // every toast asked for, coalesced or not (for tests)
   }
 
   /** Say ``text`` once to screen readers (assertive). */
@@ -149,6 +150,7 @@ export class Alerts {
    * coalesce into the visible card (a ×N count, its timer restarted). */
   toast({ title, body = "", loa = "", kind = "info", ms = TOAST_MS }) {
     const key = `${kind}|${title}|${body}`;
+    this.toastLog.push(title);
     for (const old of this.box.children) {
       if (old.dataset.key === key && !old.classList.contains("leaving")) {
         const n = Number(old.dataset.count || 1) + 1;

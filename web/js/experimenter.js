@@ -147,8 +147,14 @@ function renderParticipants(st) {
     b.dataset.action = "start";
     b.disabled = !p.next_trial || ui.liveTrial !== null;
     const running = p.trials.find((t) => t.status === "running");
+    // An aborted/incomplete trial without a later attempt still needs a retry: not "done".
+    const needsRetry = p.trials.filter((t) => (t.status === "aborted" || t.status === "incomplete")
+      && !p.trials.some((x) => x.order_index === t.order_index && x.attempt > t.attempt));
     b.textContent = p.next_trial ? `Start ${p.next_trial.condition}`
-      : running ? `${running.condition} running` : "done";
+      : running ? `${running.condition} running`
+        : needsRetry.length ? `retry pending (${needsRetry.map((t) => t.condition).join(", ")})`
+          : "done";
+    b.dataset.state = p.next_trial ? "next" : running ? "running" : needsRetry.length ? "retry" : "done";
     b.addEventListener("click", () => start(p.code));
     act.append(b);
     tr.append(code, order, act);

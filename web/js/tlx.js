@@ -48,13 +48,16 @@ export class TlxDialog {
       input.value = "50";
       input.name = s.name;
       input.setAttribute("aria-label", `${s.title}: ${s.question}`);
+      input.setAttribute("aria-valuetext", "not rated");
       const mark = () => {
         row.classList.remove("untouched");
         head.lastChild.textContent = input.value;
+        input.removeAttribute("aria-valuetext");
         this._update();
       };
       input.addEventListener("input", mark);
       input.addEventListener("change", mark);
+      input.addEventListener("pointerup", mark);  // a click on the (hidden) middle knob too
       const anchors = el("div", "tlx-anchors small muted");
       anchors.append(el("span", "", s.low), el("span", "", s.high));
       row.append(head, el("div", "tlx-question", s.question), input, anchors);
@@ -90,7 +93,9 @@ export class TlxDialog {
     this.status.setAttribute("role", "alert");
     this.submitBtn = el("button", "btn primary", "Submit");
     this.submitBtn.type = "submit";
-    card.append(this.status, this.submitBtn);
+    const bar = el("div", "tlx-submit");
+    bar.append(this.status, this.submitBtn);
+    card.append(bar);
     card.addEventListener("submit", (e) => { e.preventDefault(); this.submit(); });
     box.append(card);
     this.root.append(box);
