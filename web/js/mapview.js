@@ -406,12 +406,12 @@ export class MapView {
     if (L.particles) this._drawParticles(ctx);
     const st = this.state;
     if (st) {
-      if (st.pose_estimate) {
+      this._drawFootprint(ctx, st.pose, COLORS.robotFill, COLORS.robotLine);
+      if (st.pose_estimate) {  // on top, dashed: visible even where it matches the truth
         ctx.setLineDash([5, 3]);
         this._drawFootprint(ctx, st.pose_estimate, null, COLORS.estimate);
         ctx.setLineDash([]);
       }
-      this._drawFootprint(ctx, st.pose, COLORS.robotFill, COLORS.robotLine);
       if (st.goal && (st.goal_status === "active" || st.goal_status === "idle")) {
         this._drawArrow(ctx, st.goal.x, st.goal.y, st.goal.theta, COLORS.goal, 0.7);
       }
