@@ -124,3 +124,65 @@ def test_experiment_console_and_tlx_in_the_browser(browser: Any, exp_server: Liv
         store.close()
     assert sid == f"trial-{tid}"
     assert errors == []
+
+
+def test_console_takes_typing_during_a_live_trial(browser: Any, exp_server: LiveServer) -> None:
+    """The watch frame (an observer OCU) never pulls the keyboard focus from the console; an
+    aborted trial shows "retry pending", not "done"; the log numbers are not clipped."""
+    errors: list[str] = []
+    page = _page(browser, errors)
+    page.on("dialog", lambda d: d.accept())
+    page.goto(f"{exp_server.url}/experimenter.html")
+    page.fill("#token", TOKEN)
+    page.click("#login-btn")
+    page.wait_for_selector("#console:not([hidden])", timeout=10000)
+    page.fill("#code", "P02")
+    page.click("#register-btn")
+    page.wait_for_selector("tr[data-code=P02]", timeout=10000)
+    page.click("tr[data-code=P02] [data-action=start]")
+    page.wait_for_selector("#live-panel:not([hidden])", timeout=15000)
+    page.wait_for_function("document.getElementById('watch').src.includes('role=observer')")
+    watch = None
+    for _ in range(100):
+        watch = next((f for f in page.frames if "role=observer" in f.url), None)
+        if watch is not None:
+            break
+        page.wait_for_timeout(100)
+    assert watch is not None
+    watch.wait_for_function("window.__ocu && window.__ocu.state !== null", timeout=30000)
+    page.wait_for_timeout(500)  # the frame's start-up (join, first states) is over
+    page.click("#note")
+    page.keyboard.type("robot hesitates", delay=30)
+    page.wait_for_timeout(300)
+    assert page.input_value("#note") == "robot hesitates"
+    assert page.evaluate("document.activeElement.id") == "note"
+    assert watch.evaluate("window.__ocu.alerts.toastLog") == []  # no "You are observing"
+    page.click("#note-btn")
+    page.wait_for_function("document.getElementById('log').textContent.includes("
+                           "'note: robot hesitates')", timeout=10000)
+    page.click("#code")
+    page.keyboard.type("P03", delay=30)
+    page.wait_for_timeout(300)
+    assert page.input_value("#code") == "P03"
+    page.click("#abort-btn")
+    page.wait_for_selector("#live-panel", state="hidden", timeout=15000)
+    page.wait_for_function("document.querySelector('tr[data-code=P02] [data-action=start]')"
+                           ".dataset.state === 'retry'", timeout=10000)
+    label = page.locator("tr[data-code=P02] [data-action=start]").text_content() or ""
+    assert "retry pending" in label and "done" not in label
+    # Twelve log lines: the marker "10." fits in the list's padding.
+    for i in range(12):
+        page.evaluate(f"document.getElementById('log').prepend(Object.assign("
+                      f"document.createElement('li'), {{textContent: 'line {i}'}}))")
+    fits = page.evaluate("""(() => {
+        const log = document.getElementById('log');
+        const probe = document.createElement('span');
+        probe.textContent = '100. ';
+        probe.style.font = getComputedStyle(log).font;
+        document.body.append(probe);
+        const w = probe.getBoundingClientRect().width;
+        probe.remove();
+        return parseFloat(getComputedStyle(log).paddingLeft) >= w; })()""")
+    assert fits
+    page.screenshot(path=str(ARTIFACTS / "experiment-console-typing.png"))
+    assert errors == []
