@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from browser_fixture import ARTIFACTS, INIT_SCRIPT, OcuPage, camera_off_route
+from browser_fixture import INIT_SCRIPT, OcuPage, camera_off_route, require_module
 from PIL import Image
 from server_fixture import LiveServer
 
@@ -349,13 +349,73 @@ async def _restart(server: LiveServer, sid: str) -> None:
     """Like a server restart for one page: its socket drops (1012), the session starts over
     under the same id (the robot back at its start) and the camera server is a new one."""
     manager = server.app.state.manager
-    old = manager.sessions.pop(sid)
+    old = manager.sessions[sid]
+    new = await manager.create(old.arena_name, old.mode, old.switcher, old.seed,
+                               session_id=f"{sid}-next")
+    cam = server.app.state.camera
+    if cam is not None:
+        await asyncio.to_thread(cam.close, sid)
+    # Swap in one step (the page never sees the id missing), then drop the old clients.
+    manager.sessions[sid] = manager.sessions.pop(f"{sid}-next")
+    new.id = sid
     old.closed = True
     if old._task is not None:
         old._task.cancel()
     for c in list(old.clients.values()):
         c.close_after_flush(1012, "server restart")
-    cam = server.app.state.camera
-    if cam is not None:
-        await asyncio.to_thread(cam.close, sid)
-    await manager.create(old.arena_name, old.mode, old.switcher, old.seed, session_id=sid)
+
+
+def _camera_port(o: OcuPage) -> int:
+    src = o.page.evaluate("document.getElementById('camera').src")
+    return int(src.split(":")[2].split("/")[0])
+
+
+def test_camera_reconnect_live_label_overlay_and_release(ocu_factory: Factory) -> None:
+    require_module("viser", "robot camera view")
+    o = ocu_factory(arena="training", mode="teleop", camera=True)
+    service = o.server.app.state.camera
+    o.page.evaluate("""(() => { window.__camLabels = [];
+        new MutationObserver(() => window.__camLabels.push(
+            document.getElementById('camera-state').textContent))
+          .observe(document.getElementById('camera-state'), {childList: true,
+                                                            characterData: true,
+                                                            subtree: true}); })()""")
+    o.wait_js("document.getElementById('camera-state').textContent === 'live'", timeout=60)
+    port1 = _camera_port(o)
+    assert port1 == service.port_if_running(o.session_id)
+    # 8: the overlay names the LOA, speed and heading, over viser's own control corner.
+    assert o.page.locator("#hud-loa").text_content() == "teleoperation"
+    assert o.page.locator("#hud-heading").text_content() == "90°"
+    hud = o.page.locator("#camera-hud").bounding_box()
+    cam = o.page.locator("#camera-box").bounding_box()
+    assert hud["x"] + hud["width"] >= cam["x"] + cam["width"] - 1
+    assert hud["y"] + hud["height"] >= cam["y"] + cam["height"] - 1
+    o.page.wait_for_timeout(3000)  # the software renderer draws the first view
+    o.screenshot("walkthrough_camera")
+    # Drive a little: a trail.
+    o.page.locator("#map").focus()
+    o.page.keyboard.down("ArrowUp")
+    o.wait_state(lambda s: s["pose"]["y"] > 0.9, what="driven 0.3 m")
+    o.page.keyboard.up("ArrowUp")
+    assert o.page.evaluate("window.__ocu.map.trail.length") > 4
+    # 3: a server restart: new session state, new camera server, the page reconnects.
+    o.page.evaluate("window.__camLabels = []")
+    o.server.call(_restart(o.server, o.session_id))
+    o.wait_js("document.getElementById('conn').dataset.state === 'open'", timeout=20)
+    o.wait_js("window.__ocu.state && window.__ocu.state.pose.y < 0.7", timeout=10)
+    assert o.page.evaluate("window.__ocu.map.trail.length") <= 2  # not joined to the old one
+    o.wait_js("document.getElementById('camera-state').textContent === 'live'", timeout=60)
+    labels = o.page.evaluate("window.__camLabels")
+    assert any(x != "live" for x in labels), labels  # not LIVE while the view was down
+    assert _camera_port(o) == service.port_if_running(o.session_id)
+    # 2: the view is released once its last viewer leaves.
+    old = service.config
+    service.config = old.model_copy(update={"idle_release_s": 1.0})
+    try:
+        o.page.evaluate("document.getElementById('camera').removeAttribute('src')")
+        end = time.monotonic() + 20
+        while time.monotonic() < end and service.running(o.session_id):
+            time.sleep(0.2)
+        assert not service.running(o.session_id), "the unwatched view was not released"
+    finally:
+        service.config = old

@@ -139,6 +139,24 @@ def wall_boxes(static_map: OccupancyMap, height_m: float) -> tuple[FloatArray, F
     return lo, hi
 
 
+def wall_seams(lo: FloatArray, hi: FloatArray, spacing: float,
+               width: float = 0.02) -> FloatArray:
+    """Thin vertical boxes (K x 6: lo xyz, hi xyz; m) on the outline of wall boxes every
+    ``spacing`` m along x and y, slightly proud of the faces (seams between wall panels)."""
+    out: list[list[float]] = []
+    h = width / 2
+    for (x0, y0, z0), (x1, y1, z1) in zip(lo.tolist(), hi.tolist(), strict=True):
+        xs = np.arange(math.ceil(x0 / spacing) * spacing, x1, spacing)
+        ys = np.arange(math.ceil(y0 / spacing) * spacing, y1, spacing)
+        for x in xs.tolist():
+            for y in (y0, y1):
+                out.append([x - h, y - h, z0, x + h, y + h, z1])
+        for y in ys.tolist():
+            for x in (x0, x1):
+                out.append([x - h, y - h, z0, x + h, y + h, z1])
+    return np.asarray(out, dtype=np.float64).reshape(-1, 6)
+
+
 def camera_pose(pose: Pose2D, cfg: CameraConfig) -> tuple[FloatArray, FloatArray]:
     """World position of the camera and the point it looks at (1 m ahead), both 3-vectors (m)."""
     c, s = math.cos(pose.theta), math.sin(pose.theta)
@@ -242,12 +260,30 @@ def build_scene(server: Any, arena: Arena, cfg: CameraConfig) -> int:
     scene.add_mesh_simple("/floor", floor_v, floor_f, color=(118, 122, 128), flat_shading=True,
                           cast_shadow=False)
     scene.add_grid("/floor_grid", width=w_m, height=h_m, plane="xy", cell_size=0.5,
-                   section_size=2.0, cell_color=(150, 154, 160), section_color=(90, 94, 100),
+                   section_size=2.0, cell_color=(78, 82, 88), section_color=(40, 44, 50),
                    position=(x0 + w_m / 2, y0 + h_m / 2, 0.002), shadow_opacity=0.0)
     lo, hi = wall_boxes(sm, cfg.wall_height_m)
     if len(lo):
         v, f = boxes_mesh(lo, hi)
         scene.add_mesh_simple("/walls", v, f, color=(214, 208, 196), flat_shading=True)
+        # A dark skirting board and a band at the camera's height: with flat shading a wall
+        # seen up close is one uniform colour and the view looks broken; these lines give the
+        # operator the wall's base (distance) and the horizon.
+        # The robot can start 0.7 m from a wall, seeing nothing else: vertical seams every
+        # 0.5 m and a rail at 0.3 m (inside the camera's view at any distance) keep it legible.
+        pad = np.array([0.012, 0.012, 0.0])
+        for name, z0, z1, colour in (("/walls_skirting", 0.0, 0.1, (58, 60, 66)),
+                                     ("/walls_rail", 0.28, 0.32, (120, 112, 100))):
+            blo = np.column_stack([lo[:, :2], np.full(len(lo), z0)]) - pad
+            bhi = np.column_stack([hi[:, :2], np.full(len(hi), z1)]) + pad
+            v, f = boxes_mesh(blo, bhi)
+            scene.add_mesh_simple(name, v, f, color=colour, flat_shading=True,
+                                  cast_shadow=False)
+        seams = wall_seams(lo, hi, 0.5)
+        if len(seams):
+            v, f = boxes_mesh(seams[:, :3], seams[:, 3:])
+            scene.add_mesh_simple("/walls_seams", v, f, color=(140, 134, 122), flat_shading=True,
+                                  cast_shadow=False)
     sc = arena.scenario
     for ob in sc.obstacles:
         bx0, by0, bx1, by1 = ob.bbox

@@ -333,6 +333,18 @@ function updateHud(s) {
   $("hud-speed").textContent = `${s.velocity.v.toFixed(2)} m/s`;
   const deg = ((s.pose.theta * 180 / Math.PI) % 360 + 360) % 360;
   $("hud-heading").textContent = `${deg.toFixed(0)}°`;
+  if (s.scan) $("hud-front").textContent = frontRange(s.scan);
+}
+
+/** Nearest laser return within ±10° of straight ahead (m), or "clear". */
+function frontRange(scan) {
+  let best = Infinity;
+  const maxCm = scan.range_max * 100;
+  scan.ranges.forEach((cm, i) => {
+    const a = scan.angle_min + i * scan.angle_increment;
+    if (Math.abs(a) <= 0.1745 && cm > 0 && cm < maxCm) best = Math.min(best, cm / 100);
+  });
+  return Number.isFinite(best) ? `${best.toFixed(2)} m` : "clear";
 }
 
 // One outcome toast per goal: the server numbers goals (goal_id) and reports each status once.
