@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import pytest
 from browser_fixture import INIT_SCRIPT, OcuPage, camera_off_route, require_module
 from PIL import Image
@@ -63,6 +64,13 @@ def test_each_goal_gets_exactly_one_outcome_toast(ocu_factory: Factory) -> None:
     # Coalesced on screen into one card that says how often.
     card = o.page.locator(".toast", has_text="Goal aborted")
     assert card.count() == 1 and "×2" in (card.text_content() or "")
+    # A reachable goal: one "succeeded", nothing else.
+    o.page.evaluate("window.__ocu.conn.send({type: 'loa', loa: 'autonomy'});"
+                    "window.__ocu.map.onGoal(0.8, 1.1, 1.5708)")
+    o.wait_state(lambda s: s["goal_status"] == "succeeded", timeout=30, what="goal reached")
+    o.page.locator(".toast", has_text="Goal succeeded").wait_for(timeout=5000)
+    o.page.wait_for_timeout(500)
+    assert _toasts(o).count("Goal succeeded") == 1
 
 
 # ------------------------------------------------------------------------------ 6 + 10: alerts
@@ -324,8 +332,9 @@ def test_gamepad_without_standard_mapping_is_ignored(ocu_factory: Factory) -> No
 
 # ------------------------------------------------------------------------------ 9: TLX
 def _accent_pixels(png: bytes) -> int:
-    img = Image.open(io.BytesIO(png)).convert("RGB")
-    return sum(1 for r, g, b in img.getdata() if b > 180 and r < 140 and 120 < g < 200)
+    px = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
+    r, g, b = px[..., 0], px[..., 1], px[..., 2]
+    return int(((b > 180) & (r < 140) & (g > 120) & (g < 200)).sum())
 
 
 @pytest.mark.parametrize("size", [(1000, 700), (800, 600)], ids=["1000x700", "800x600"])
