@@ -24,7 +24,8 @@ export class CameraView {
     this.placeholder = placeholder;
     this.label = stateLabel;
     this.focusTarget = focusTarget;
-    this.grabFocus = grabFocus;
+    // grabFocus: a boolean or a function asked each time (e.g. "only while driving").
+    this.grabFocus = typeof grabFocus === "function" ? grabFocus : () => grabFocus;
     this.url = null;
     this.sessionId = null;
     this.loaded = false;
@@ -34,7 +35,7 @@ export class CameraView {
     this.retry = false;
     new ResizeObserver(() => this._fit()).observe(iframe.parentElement);
     const reclaim = () => this.reclaimFocus();
-    if (grabFocus) {
+    if (grabFocus) {  // (a function: the listeners are installed, the check is in reclaim)
       // A click in the iframe blurs our window: take the focus back right after.
       window.addEventListener("blur", () => setTimeout(reclaim, 0));
       iframe.addEventListener("pointerleave", reclaim);
@@ -97,7 +98,7 @@ export class CameraView {
   }
 
   reclaimFocus() {
-    if (!this.grabFocus) return;
+    if (!this.grabFocus()) return;
     if (document.activeElement === this.iframe || !document.hasFocus()) {
       this.iframe.blur();
       window.focus();

@@ -122,7 +122,7 @@ const map = new MapView($("map"), {
   onFollowChange: (on) => $("btn-follow").setAttribute("aria-pressed", String(on)),
 });
 const camera = new CameraView($("camera"), $("camera-off"), $("camera-state"), $("map"),
-  { grabFocus: !PASSIVE_FOCUS && params.get("role") !== "observer" });
+  { grabFocus: () => !PASSIVE_FOCUS && ui.role === "driver" });
 const teleop = new Teleop({
   send: (v, w) => {
     if (ui.role === "driver" && ui.conn) ui.conn.send({ type: "teleop", v, w });
