@@ -429,6 +429,20 @@ class CameraService:
         server.gui.main_panel.minimize()
         walls = build_scene(server, arena, self.config)
         cfg = self.config
+        # A new viewer's very first frame is already the robot's view (not viser's default
+        # overview from (3, 3, 3)), before the first per-client aim arrives.
+        first = pose_source()
+        if first is None:
+            st = arena.scenario.start
+            first = Pose2D(float(st.x), float(st.y), float(st.theta))
+        pos, look = camera_pose(first, cfg)
+        try:
+            server.initial_camera.position = pos
+            server.initial_camera.look_at = look
+            server.initial_camera.up = (0.0, 0.0, 1.0)
+            server.initial_camera.fov = cfg.vfov_rad
+        except AttributeError:  # an older viser without initial_camera
+            log.debug("viser has no initial_camera", exc_info=True)
 
         @server.on_client_connect
         def _on_connect(client: Any) -> None:
