@@ -173,17 +173,20 @@ def _visible_unobscured(o: OcuPage, selector: str) -> bool:
 
 
 def test_stop_and_loa_visible_at_every_size_and_map_does_not_jump(ocu_factory: Factory) -> None:
-    o = ocu_factory(arena="training", mode="hi")
+    o = ocu_factory(arena="training", mode="mi")
     o.wait_js("window.__ocu.map.map !== null")
+    # An active goal: the why panel shows its memberships and rules (its full height).
+    o.page.evaluate("window.__ocu.conn.send({type: 'goal', x: 2.4, y: 7.0, theta: 1.57})")
+    o.wait_js("document.querySelectorAll('#why-rules li').length >= 3", timeout=15)
     for w, h in VIEWPORTS:
         o.page.set_viewport_size({"width": w, "height": h})
         o.page.wait_for_timeout(250)
         for sel in ("#btn-stop", "#loa-value"):
             assert _visible_unobscured(o, sel), f"{sel} not visible at {w}x{h}"
         if w >= 1600:  # the why panel's explanation is above the fold on desktops
-            top = o.page.evaluate("document.getElementById('why-reason')"
-                                  ".getBoundingClientRect().top")
-            assert top < h - 20, (w, h, top)
+            bottom = o.page.evaluate("document.getElementById('why-reason')"
+                                     ".getBoundingClientRect().bottom")
+            assert bottom <= h, (w, h, bottom)
         o.screenshot(f"walkthrough_layout_{w}x{h}")
     o.page.set_viewport_size({"width": 1600, "height": 900})
     o.page.wait_for_timeout(250)
@@ -379,6 +382,7 @@ def _camera_port(o: OcuPage) -> int:
     return int(src.split(":")[2].split("/")[0])
 
 
+@pytest.mark.slow  # two viser connections with software WebGL (~1 min)
 def test_camera_reconnect_live_label_overlay_and_release(ocu_factory: Factory) -> None:
     require_module("viser", "robot camera view")
     o = ocu_factory(arena="training", mode="teleop", camera=True)
