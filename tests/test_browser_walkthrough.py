@@ -308,6 +308,8 @@ def test_layers_toggle_stream_and_persist(ocu_factory: Factory) -> None:
     assert n["costmap"] > 200 and n["particle"] > 20, n
     o.screenshot("walkthrough_layers")
     o.page.reload()
+    o.page.wait_for_function(f"document.getElementById('start-session').value === "
+                             f"{o.session_id!r}", timeout=15000)
     o.page.click("#join-btn")
     o.wait_js("window.__ocu.hello !== null")
     checked = o.page.evaluate("Object.fromEntries([...document.querySelectorAll("
