@@ -59,6 +59,10 @@ class CameraConfig(BaseModel):
     obstacle_height_m: float = Field(0.6, gt=0.0, le=5.0)  # unmapped boxes
     rate_hz: float = Field(20.0, gt=0.0, le=120.0)  # camera updates per second
     max_servers: int = Field(4, ge=1, le=64)  # at most this many sessions with a camera
+    # A view is released (its viser server stopped) once nobody has watched it for this long
+    # (s); a view nobody ever connected to is released after ``connect_grace_s``.
+    idle_release_s: float = Field(10.0, gt=0.0, le=3600.0)
+    connect_grace_s: float = Field(60.0, gt=0.0, le=3600.0)
     first_port: int = Field(0, ge=0, le=65535)  # 0: any free port; else first_port + k
 
     @property
@@ -133,6 +137,24 @@ def wall_boxes(static_map: OccupancyMap, height_m: float) -> tuple[FloatArray, F
     hi = np.column_stack([ox + rects[:, 2] * res, oy + rects[:, 3] * res,
                           np.full(len(rects), height_m)])
     return lo, hi
+
+
+def wall_seams(lo: FloatArray, hi: FloatArray, spacing: float,
+               width: float = 0.02) -> FloatArray:
+    """Thin vertical boxes (K x 6: lo xyz, hi xyz; m) on the outline of wall boxes every
+    ``spacing`` m along x and y, slightly proud of the faces (seams between wall panels)."""
+    out: list[list[float]] = []
+    h = width / 2
+    for (x0, y0, z0), (x1, y1, z1) in zip(lo.tolist(), hi.tolist(), strict=True):
+        xs = np.arange(math.ceil(x0 / spacing) * spacing, x1, spacing)
+        ys = np.arange(math.ceil(y0 / spacing) * spacing, y1, spacing)
+        for x in xs.tolist():
+            for y in (y0, y1):
+                out.append([x - h, y - h, z0, x + h, y + h, z1])
+        for y in ys.tolist():
+            for x in (x0, x1):
+                out.append([x - h, y - h, z0, x + h, y + h, z1])
+    return np.asarray(out, dtype=np.float64).reshape(-1, 6)
 
 
 def camera_pose(pose: Pose2D, cfg: CameraConfig) -> tuple[FloatArray, FloatArray]:
@@ -238,12 +260,30 @@ def build_scene(server: Any, arena: Arena, cfg: CameraConfig) -> int:
     scene.add_mesh_simple("/floor", floor_v, floor_f, color=(118, 122, 128), flat_shading=True,
                           cast_shadow=False)
     scene.add_grid("/floor_grid", width=w_m, height=h_m, plane="xy", cell_size=0.5,
-                   section_size=2.0, cell_color=(150, 154, 160), section_color=(90, 94, 100),
+                   section_size=2.0, cell_color=(78, 82, 88), section_color=(40, 44, 50),
                    position=(x0 + w_m / 2, y0 + h_m / 2, 0.002), shadow_opacity=0.0)
     lo, hi = wall_boxes(sm, cfg.wall_height_m)
     if len(lo):
         v, f = boxes_mesh(lo, hi)
         scene.add_mesh_simple("/walls", v, f, color=(214, 208, 196), flat_shading=True)
+        # A dark skirting board and a band at the camera's height: with flat shading a wall
+        # seen up close is one uniform colour and the view looks broken; these lines give the
+        # operator the wall's base (distance) and the horizon.
+        # The robot can start 0.7 m from a wall, seeing nothing else: vertical seams every
+        # 0.5 m and a rail at 0.3 m (inside the camera's view at any distance) keep it legible.
+        pad = np.array([0.012, 0.012, 0.0])
+        for name, z0, z1, colour in (("/walls_skirting", 0.0, 0.1, (58, 60, 66)),
+                                     ("/walls_rail", 0.28, 0.32, (120, 112, 100))):
+            blo = np.column_stack([lo[:, :2], np.full(len(lo), z0)]) - pad
+            bhi = np.column_stack([hi[:, :2], np.full(len(hi), z1)]) + pad
+            v, f = boxes_mesh(blo, bhi)
+            scene.add_mesh_simple(name, v, f, color=colour, flat_shading=True,
+                                  cast_shadow=False)
+        seams = wall_seams(lo, hi, 0.5)
+        if len(seams):
+            v, f = boxes_mesh(seams[:, :3], seams[:, 3:])
+            scene.add_mesh_simple("/walls_seams", v, f, color=(140, 134, 122), flat_shading=True,
+                                  cast_shadow=False)
     sc = arena.scenario
     for ob in sc.obstacles:
         bx0, by0, bx1, by1 = ob.bbox
@@ -357,7 +397,11 @@ class CameraService:
             if found is None:
                 return None
             if len(self._cams) >= self.config.max_servers:
-                raise RuntimeError(f"at most {self.config.max_servers} camera views at once")
+                n = self.config.max_servers
+                raise RuntimeError(
+                    f"all {n} robot-camera views of this server are in use by other sessions; "
+                    "one is freed when its last viewer closes it (the limit is the server "
+                    "setting camera_max_views, ocu-sim serve --camera-max-views)")
             cam = self._start(session_id, *found)
             self._cams[session_id] = cam
             return cam.port
@@ -385,6 +429,20 @@ class CameraService:
         server.gui.main_panel.minimize()
         walls = build_scene(server, arena, self.config)
         cfg = self.config
+        # A new viewer's very first frame is already the robot's view (not viser's default
+        # overview from (3, 3, 3)), before the first per-client aim arrives.
+        first = pose_source()
+        if first is None:
+            st = arena.scenario.start
+            first = Pose2D(float(st.x), float(st.y), float(st.theta))
+        pos, look = camera_pose(first, cfg)
+        try:
+            server.initial_camera.position = pos
+            server.initial_camera.look_at = look
+            server.initial_camera.up = (0.0, 0.0, 1.0)
+            server.initial_camera.fov = cfg.vfov_rad
+        except AttributeError:  # an older viser without initial_camera
+            log.debug("viser has no initial_camera", exc_info=True)
 
         @server.on_client_connect
         def _on_connect(client: Any) -> None:
@@ -406,15 +464,26 @@ class CameraService:
 
     def _drive(self, server: Any, pose_source: PoseSource, alive: Callable[[], bool],
                stop: threading.Event) -> None:
-        """Aim every client's camera at the robot's view, ``rate_hz`` times a second."""
+        """Aim every client's camera at the robot's view, ``rate_hz`` times a second; stop the
+        server when the session ends or nobody watches (``idle_release_s``)."""
         period = 1.0 / self.config.rate_hz
         next_t = time.monotonic()
+        idle_since = next_t
+        idle_limit = self.config.connect_grace_s  # until the first viewer connects
         while not stop.is_set():
             if not alive():
                 break
+            clients = list(server.get_clients().values())
+            now = time.monotonic()
+            if clients:
+                idle_since = now
+                idle_limit = self.config.idle_release_s
+            elif now - idle_since > idle_limit:
+                log.info("camera view released: no viewer for %.0f s", now - idle_since)
+                break
             pose = pose_source()
             if pose is not None:
-                for client in list(server.get_clients().values()):
+                for client in clients:
                     try:
                         _aim(client, pose, self.config)
                     except Exception:  # a client that just left; the next round skips it
@@ -429,7 +498,19 @@ class CameraService:
     def clients(self, session_id: str) -> int:
         """Connected viser clients of a session's camera (0 when not started)."""
         cam = self._cams.get(session_id)
-        return 0 if cam is None else len(cam.server.get_clients())
+        if cam is None or not cam.thread.is_alive():
+            return 0
+        return len(cam.server.get_clients())
+
+    def port_if_running(self, session_id: str) -> int | None:
+        """The viser port of a running view (never starts one)."""
+        cam = self._cams.get(session_id)
+        return cam.port if cam is not None and cam.thread.is_alive() else None
+
+    def running(self, session_id: str) -> bool:
+        """Whether the session's viser server is up (it stops when nobody watches)."""
+        cam = self._cams.get(session_id)
+        return cam is not None and cam.thread.is_alive()
 
     def close(self, session_id: str | None = None) -> None:
         """Stop one session's camera, or all of them."""
@@ -460,11 +541,15 @@ class CameraInfo(BaseModel):
     url: str | None = None
     port: int | None = None
     reason: str | None = None
+    clients: int | None = None  # viewers connected to the viser server now
 
 
 @router.get("/sessions/{session_id}/camera")
-async def session_camera(request: Request, session_id: str) -> CameraInfo:
-    """The camera view of a session (started on first request); 404 unknown session."""
+async def session_camera(request: Request, session_id: str, start: bool = True) -> CameraInfo:
+    """The camera view of a session (started on first request); 404 unknown session.
+
+    ``start=false`` only reports (``clients``; ``enabled`` false when no server runs), so a
+    page can check that its view is still connected without restarting a released one."""
     service: CameraService | None = getattr(request.app.state, "camera", None)
     manager = request.app.state.manager
     if manager.get(session_id) is None:
@@ -472,6 +557,11 @@ async def session_camera(request: Request, session_id: str) -> CameraInfo:
     if service is None:
         reason = getattr(request.app.state, "camera_off_reason", "camera disabled")
         return CameraInfo(enabled=False, reason=reason)
+    if not start:
+        if not service.running(session_id):
+            return CameraInfo(enabled=False, reason="camera view not running", clients=0)
+        return CameraInfo(enabled=True, port=service.port_if_running(session_id),
+                          clients=service.clients(session_id))
     try:
         port = await asyncio.to_thread(service.port_for, session_id)
     except RuntimeError as exc:
@@ -481,7 +571,8 @@ async def session_camera(request: Request, session_id: str) -> CameraInfo:
     host = request.url.hostname or "127.0.0.1"
     if ":" in host:
         host = f"[{host}]"
-    return CameraInfo(enabled=True, url=f"{request.url.scheme}://{host}:{port}/", port=port)
+    return CameraInfo(enabled=True, url=f"{request.url.scheme}://{host}:{port}/", port=port,
+                      clients=service.clients(session_id))
 
 
 def manager_lookup(manager: Any) -> Callable[[str], tuple[Arena, PoseSource, Callable[[], bool]]

@@ -61,6 +61,7 @@ class ServerSettings(BaseModel):
     # newest).
     foxglove_port: int | None = Field(None, ge=0, le=65535)
     foxglove_session: str | None = None
+    camera_max_views: int = Field(4, ge=1, le=64)  # sessions with a camera view at once
     log_level: str = "info"
     # Experiments (``api/experimenter.py``): the SQLite file (None: the user's data directory)
     # and the console's bearer token (None: ``$OCU_SIM_TOKEN``, else a random one at start-up).

@@ -22,7 +22,8 @@ class OperatorInput:
 
     ``teleop`` is a new joystick/keyboard command (held by the Trial until replaced or until the
     deadman timeout expires); ``goal`` a click-to-goal; ``loa`` an LOA button press;
-    ``task_answer`` an answer to the current secondary-task prompt.
+    ``task_answer`` an answer to the current secondary-task prompt; ``pose_estimate`` an
+    operator's "2D Pose Estimate" (re-initialise the localisation around that pose).
     """
 
     teleop: Twist2D | None = None
@@ -34,6 +35,7 @@ class OperatorInput:
     """Where the operator's attention is (browser focus/visibility/idle, or a simulated one)."""
     negotiation: str | None = None
     """An answer to the switcher's offer: ``accept`` or ``refuse`` (NEMICS)."""
+    pose_estimate: Pose2D | None = None
 
 
 NO_INPUT = OperatorInput()
