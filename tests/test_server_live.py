@@ -349,7 +349,7 @@ def test_server_driver_lease_observers_and_take_over(live_server: LiveServer) ->
         assert err.ref is not None
         await b.goal(0.0, 0.0)
         await _error(b, "not_driver")
-        await b.loa("stop")
+        await b.loa("autonomy")  # observers may press STOP only (test_server_safety)
         await _error(b, "not_driver")
         assert await b.ping() > 0.0  # observers may still ping
         await b.take_over()

@@ -79,7 +79,7 @@ def test_switcher_toggle_only_in_mi_and_ri() -> None:
         res = LoaMux(mode).switcher_toggle(3.0)
         assert isinstance(res, Refusal) and "switcher may not" in res.reason
     for mode in ("mi", "ri"):
-        mux = LoaMux(mode)
+        mux = LoaMux(mode, stop_latch=False)  # the 2017 toggle stop -> teleoperation
         a = mux.switcher_toggle(3.0)
         b = mux.switcher_toggle(16.4)
         assert isinstance(a, LoaChange) and (a.previous, a.new) == (Loa.TELEOPERATION,
@@ -89,6 +89,35 @@ def test_switcher_toggle_only_in_mi_and_ri() -> None:
         assert isinstance(stop, LoaChange) and stop.new is Loa.STOP
         c = mux.switcher_toggle(25.0)
         assert isinstance(c, LoaChange) and (c.previous, c.new) == (Loa.STOP, Loa.TELEOPERATION)
+
+
+def test_a_persons_stop_latches_until_a_person_leaves_it() -> None:
+    for mode in ("mi", "ri"):
+        mux = LoaMux(mode)
+        assert isinstance(mux.switcher_toggle(3.0), LoaChange)  # teleoperation -> autonomy
+        assert isinstance(mux.request(Loa.STOP, Initiator.OPERATOR, 5.0), LoaChange)
+        assert mux.stop_latched
+        for t in (8.0, 20.0, 60.0):
+            res = mux.switcher_toggle(t)
+            assert isinstance(res, Refusal) and "holds until a person" in res.reason
+            assert mux.loa is Loa.STOP
+        # a person leaves it: in ri the operator may resume the interrupted LOA only
+        assert isinstance(mux.request(Loa.AUTONOMY, Initiator.OPERATOR, 61.0), LoaChange)
+        assert not mux.stop_latched
+        assert isinstance(mux.switcher_toggle(70.0), LoaChange)  # the switcher works again
+    ri = LoaMux("ri", initial_loa=Loa.TELEOPERATION)
+    ri.request(Loa.STOP, Initiator.OPERATOR, 1.0)
+    assert isinstance(ri.request(Loa.AUTONOMY, Initiator.OPERATOR, 2.0), Refusal)
+    # the experimenter (system, as a person) latches and releases too
+    mi = LoaMux("mi")
+    mi.request(Loa.STOP, Initiator.SYSTEM, 1.0, person=True)
+    assert isinstance(mi.switcher_toggle(2.0), Refusal)
+    assert isinstance(mi.request(Loa.TELEOPERATION, Initiator.SYSTEM, 3.0, person=True),
+                      LoaChange)
+    # trial logic (system, not a person) does not latch
+    sysmux = LoaMux("mi")
+    sysmux.request(Loa.STOP, Initiator.SYSTEM, 1.0)
+    assert not sysmux.stop_latched
 
 
 def test_system_bypasses_policy() -> None:

@@ -11,11 +11,11 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
-from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ocu_server import __version__
 from ocu_server.api import rest, ws
 from ocu_server.api.experimenter import install_experimenter
+from ocu_server.api.guard import Guard
 from ocu_server.api.manager import SessionManager
 from ocu_server.api.settings import ServerSettings
 
@@ -69,11 +69,8 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.manager = SessionManager(settings)
     app.state.started = time.monotonic()
-    if settings.loopback:
-        # DNS-rebinding guard: a loopback server answers only to loopback host names.
-        app.add_middleware(TrustedHostMiddleware,
-                           allowed_hosts=["127.0.0.1", "localhost", "::1", "[::1]",
-                                          *settings.allowed_hosts])
+    # Host check (DNS-rebinding guard), body cap, operator token, security headers.
+    app.add_middleware(Guard, settings=settings)
     app.include_router(rest.router)
     install_experimenter(app, settings)
     app.include_router(ws.router)

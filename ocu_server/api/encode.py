@@ -198,6 +198,10 @@ def event_messages(ev: Event) -> list[StateMessage | LoaChangedMessage | GoalSta
     if ev.type == "deadman":
         out.append(AlertMessage(t=t, kind="deadman",
                                 text="No teleop command for the deadman time: stopped"))
+    if ev.type == "watchdog" and d.get("active"):
+        out.append(AlertMessage(t=t, kind="watchdog", sound="alarm",
+                                text="Server overloaded: robot stopped until the simulation "
+                                     "catches up"))
     return out
 
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import logging
 import secrets
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Request
 from fastapi.responses import JSONResponse
@@ -173,7 +173,12 @@ router = APIRouter(prefix="/api/experiment", tags=["experiment"])
 
 # -------------------------------------------------------------------------- bodies
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)  # no bool/str for a number
+
+
+class LoaBody(_Body):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    loa: Literal["stop", "teleoperation", "autonomy"]
 
 
 class StartBody(_Body):
@@ -211,9 +216,51 @@ async def list_studies(request: Request) -> list[StudySummary]:
             for s in st.store.list_studies()]
 
 
+def _arena_refs(body: dict[str, Any]) -> list[Any]:
+    """Every arena a study definition names (study, conditions, training)."""
+    refs: list[Any] = [body.get("arena")]
+    conditions = body.get("conditions")
+    if isinstance(conditions, list):
+        refs.extend(c.get("arena") for c in conditions if isinstance(c, dict))
+    training = body.get("training")
+    if isinstance(training, dict):
+        refs.append(training.get("arena"))
+    return [r for r in refs if r is not None]
+
+
+def arena_allowed(ref: str) -> bool:
+    """An arena a remote experimenter may name: a listed arena name, or a path that resolves
+    inside one of the arena folders (``$OCU_SIM_ARENAS``, the shipped ``arenas/``). Never an
+    arbitrary file of the server."""
+    from pathlib import Path
+
+    from ocu_server.arena import list_arenas
+    from ocu_server.arena.loader import arena_search_dirs
+
+    if ref in {a.name for a in list_arenas()}:
+        return True
+    try:
+        target = Path(ref).expanduser().resolve()
+    except (OSError, RuntimeError, ValueError):
+        return False
+    for root in arena_search_dirs():
+        try:
+            if target.is_relative_to(root.resolve()) and target != root.resolve():
+                return True
+        except OSError:
+            continue
+    return False
+
+
 @router.post("/studies", status_code=201, dependencies=[Auth])
 async def create_study(request: Request, body: dict[str, Any]) -> LiveStatusOut:
-    """Create a study from its definition (the YAML of ``ocu-sim study create`` as JSON)."""
+    """Create a study from its definition (the YAML of ``ocu-sim study create`` as JSON).
+
+    Arenas must be arena names (``GET /api/arenas``) or paths inside the arena folders (422)."""
+    for ref in _arena_refs(body):
+        if not isinstance(ref, str) or not arena_allowed(ref):
+            raise StudyError("bad_study", f"arena {str(ref)[:200]!r}: not a known arena name "
+                                          "or a path under the arena folders")
     st = _state(request)
     st.store.create_study(parse_study(body, source="request"))
     return _status(st, str(body["name"]))
@@ -381,6 +428,22 @@ async def trigger(request: Request, trial_id: int, body: Trigger) -> dict[str, A
     if prompt is not None:
         _send_prompt(lt.session, prompt)
     return {"kind": body.kind, "prompt_id": None if prompt is None else prompt.get("id")}
+
+
+@router.post("/sessions/{session_id}/loa", dependencies=[Auth])
+async def session_loa(request: Request, session_id: str, body: LoaBody) -> dict[str, Any]:
+    """The experimenter sets a live session's LOA (any mode). A ``stop`` latches like the
+    operator's: it holds until a person (the operator or the experimenter) picks another LOA.
+    The change (``loa_changed``, initiator ``system``) or refusal goes out with the next tick."""
+    from ocu_server.switching import Initiator
+
+    manager: SessionManager = request.app.state.manager
+    session = manager.get(session_id)
+    if session is None or session.closed:
+        raise HTTPException(404, f"no live session {session_id!r}")
+    trial = session.trial
+    ok = trial.request_loa(trial.t, body.loa, Initiator.SYSTEM, person=True)
+    return {"session": session_id, "loa": trial.loa.value, "changed": ok}
 
 
 @router.get("/tlx-form", dependencies=[Auth])

@@ -1,15 +1,24 @@
-"""The session registry: create, look up, list and close sessions (one Trial each)."""
+"""The session registry: create, look up, list, restart and close sessions (one Trial each).
+
+Arena loading, Trial construction and the hello's map encoding run in a worker thread, never on
+the event loop (other sessions keep ticking meanwhile).
+"""
 
 from __future__ import annotations
 
 import asyncio
 import gc
+import logging
 import uuid
 from typing import Any
 
+from ocu_server.api.encode import arena_message
+from ocu_server.api.protocol import ArenaMsg
 from ocu_server.api.session import Session, phase_for
 from ocu_server.api.settings import ServerSettings
 from ocu_server.trial import Trial
+
+log = logging.getLogger("ocu_server.api")
 
 
 class SessionLimitError(RuntimeError):
@@ -24,6 +33,7 @@ class SessionManager:
         self.sessions: dict[str, Session] = {}
         self._created = 0
         self._lock = asyncio.Lock()
+        self._background: set[asyncio.Task[Any]] = set()
 
     def get(self, session_id: str) -> Session | None:
         return self.sessions.get(session_id)
@@ -43,19 +53,46 @@ class SessionManager:
             config = TrialConfig(mode=mode, switcher=switcher,
                                  sim_rate_hz=self.settings.sim_rate_hz)
 
-            def build() -> tuple[object, Trial]:
+            def build() -> tuple[object, Trial, ArenaMsg]:
                 a = load_arena(arena)
-                return a, Trial(a, config, seed=seed)
+                return a, Trial(a, config, seed=seed), arena_message(a)
 
-            arena_obj, trial = await asyncio.to_thread(build)
-            return self._add(sid, arena_obj, trial, arena, mode, switcher, seed)
+            arena_obj, trial, msg = await asyncio.to_thread(build)
+            return self._add(sid, arena_obj, trial, arena, mode, switcher, seed, msg)
 
     async def adopt(self, trial: Trial, arena: Any, *, arena_name: str, mode: str,
                     switcher: str, seed: int, session_id: str | None = None) -> Session:
-        """Run an already built Trial (e.g. a study's planned trial) as a new session."""
+        """Run an already built Trial (e.g. a study's planned trial) as a new session
+        (not restartable: its owner decides what a new attempt is)."""
+        msg = await asyncio.to_thread(arena_message, arena)
         async with self._lock:
             sid = self._new_id(session_id)
-            return self._add(sid, arena, trial, arena_name, mode, switcher, seed)
+            session = self._add(sid, arena, trial, arena_name, mode, switcher, seed, msg)
+            session.adopted = True
+            return session
+
+    async def restart(self, session_id: str) -> Session:
+        """Replace a session by a fresh Trial of the same arena, config and seed under the
+        same id (its clients are closed with 4410 and reconnect). ``KeyError`` if unknown,
+        ``ValueError`` for an adopted (study) session."""
+        old = self.sessions.get(session_id)
+        if old is None:
+            raise KeyError(session_id)
+        if old.adopted:
+            raise ValueError(f"session {session_id!r} runs a prebuilt (study) trial: abort "
+                             "and retry the trial instead")
+        config, seed, arena = old.trial.config, old.trial.seed, old.arena
+
+        def build() -> Trial:
+            return Trial(arena, config, seed=seed)
+
+        trial = await asyncio.to_thread(build)
+        async with self._lock:
+            if self.sessions.get(session_id) is old:
+                self.sessions.pop(session_id)
+            await old.stop()
+            return self._add(session_id, arena, trial, old.arena_name, old.mode, old.switcher,
+                             old.seed, old.hello_arena)
 
     def _new_id(self, session_id: str | None) -> str:
         """A free session id (the given one or a random one); call with the lock held."""
@@ -67,17 +104,34 @@ class SessionManager:
         return sid
 
     def _add(self, sid: str, arena: Any, trial: Trial, arena_name: str, mode: str,
-             switcher: str, seed: int) -> Session:
+             switcher: str, seed: int, arena_msg: ArenaMsg | None = None) -> Session:
         period = float(trial.dt) / self.settings.time_scale
         session = Session(sid, arena, trial, self.settings, arena_name=arena_name, mode=mode,
-                          switcher=switcher, seed=seed, phase_s=phase_for(self._created, period))
+                          switcher=switcher, seed=seed, phase_s=phase_for(self._created, period),
+                          arena_msg=arena_msg)
         self._created += 1
         self.sessions[sid] = session
+        if sid == self.settings.default_session:
+            session.fail_listeners.append(self._recreate_default)
         # The arena and Trial are long-lived: move them out of the collector's generations
         # so full collections stay short (they pause every session's tick loop).
         gc.freeze()
         session.start()
         return session
+
+    def _recreate_default(self, failed: Session) -> None:
+        """The default session failed for good: replace it by a fresh one (same settings)."""
+        async def again() -> None:
+            try:
+                await self.restart(failed.id)
+                log.warning("default session %s failed (%s); recreated", failed.id,
+                            failed.failed)
+            except Exception:
+                log.exception("could not recreate the default session")
+
+        task = asyncio.get_running_loop().create_task(again())
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
 
     async def delete(self, session_id: str) -> bool:
         """Stop and forget a session; False if unknown."""
@@ -91,5 +145,7 @@ class SessionManager:
         return True
 
     async def close_all(self) -> None:
+        for task in list(self._background):
+            task.cancel()
         for sid in list(self.sessions):
             await self.delete(sid)

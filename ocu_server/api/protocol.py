@@ -28,6 +28,13 @@ class _Msg(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+class _Cmd(_Msg):
+    """A client command: strict types (no bool or string stands for a number, no float for
+    an integer ``seq``)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
 # --------------------------------------------------------------------------------------------
 # shared payloads
 class PoseMsg(_Msg):
@@ -154,11 +161,14 @@ class HelloMessage(_Msg):
 
 
 class RoleMessage(_Msg):
-    """This client's role changed (take-over by someone, or its own take-over)."""
+    """This client's role, or who drives, changed. Sent to the client whose role changed and
+    to every observer when the driver joins, leaves or changes (``driver`` null: the lease is
+    free, send ``take_over``). ``reason``: ``joined`` | ``take_over`` | ``left``."""
 
     type: Literal["role"] = "role"
     role: Role
     driver: str | None  # client id of the current driver
+    reason: str | None = None
 
 
 class LoaChangedMessage(_Msg):
@@ -256,7 +266,7 @@ SERVER_MESSAGE: TypeAdapter[ServerMessage] = TypeAdapter(ServerMessage)
 
 # --------------------------------------------------------------------------------------------
 # client -> server
-class TeleopCommand(_Msg):
+class TeleopCommand(_Cmd):
     """Joystick command: ``v`` (m/s, +forward), ``w`` (rad/s, +CCW); clamped to the limits."""
 
     type: Literal["teleop"] = "teleop"
@@ -265,7 +275,7 @@ class TeleopCommand(_Msg):
     seq: ClientSeq | None = None
 
 
-class GoalCommand(_Msg):
+class GoalCommand(_Cmd):
     """Click-to-goal: world-frame position (m) and heading (rad)."""
 
     type: Literal["goal"] = "goal"
@@ -275,14 +285,14 @@ class GoalCommand(_Msg):
     seq: ClientSeq | None = None
 
 
-class CancelGoalCommand(_Msg):
+class CancelGoalCommand(_Cmd):
     """Cancel the current navigation goal."""
 
     type: Literal["cancel_goal"] = "cancel_goal"
     seq: ClientSeq | None = None
 
 
-class LoaCommand(_Msg):
+class LoaCommand(_Cmd):
     """An LOA button press."""
 
     type: Literal["loa"] = "loa"
@@ -290,14 +300,14 @@ class LoaCommand(_Msg):
     seq: ClientSeq | None = None
 
 
-class PingCommand(_Msg):
+class PingCommand(_Cmd):
     """Latency probe; ``client_time`` (s, the client's clock) is echoed in the ``pong``."""
 
     type: Literal["ping"] = "ping"
     client_time: FiniteFloat
 
 
-class TaskAnswerCommand(_Msg):
+class TaskAnswerCommand(_Cmd):
     """Answer to the current secondary-task prompt (passed to the trial as a JSON object)."""
 
     type: Literal["task_answer"] = "task_answer"
@@ -305,7 +315,7 @@ class TaskAnswerCommand(_Msg):
     seq: ClientSeq | None = None
 
 
-class TakeOverCommand(_Msg):
+class TakeOverCommand(_Cmd):
     """Take the driver lease (the previous driver becomes an observer)."""
 
     type: Literal["take_over"] = "take_over"
@@ -356,6 +366,25 @@ def _json_depth_ok(obj: Any, limit: int = 32) -> bool:
     return True
 
 
+def _has_lone_surrogate(obj: Any) -> bool:
+    """True when a string (key or value) in ``obj`` holds a lone UTF-16 surrogate: JSON's
+    ``\\ud800`` escape decodes to one, and such text cannot be encoded as UTF-8 again."""
+    stack: list[Any] = [obj]
+    while stack:
+        o = stack.pop()
+        if isinstance(o, str):
+            try:
+                o.encode("utf-8")
+            except UnicodeEncodeError:
+                return True
+        elif isinstance(o, dict):
+            stack.extend(o.keys())
+            stack.extend(o.values())
+        elif isinstance(o, list):
+            stack.extend(o)
+    return False
+
+
 def parse_client_message(text: str) -> ClientMessage:
     """Parse and validate one client frame; raises :class:`ProtocolError` with a code.
 
@@ -380,6 +409,9 @@ def parse_client_message(text: str) -> ClientMessage:
                             {"known": sorted(CLIENT_TYPES)})
     if not _json_depth_ok(raw):
         raise ProtocolError("invalid", "message nested too deeply", ref)
+    if ("\\u" in text or not text.isascii()) and _has_lone_surrogate(raw):
+        raise ProtocolError("invalid", "text holds a lone UTF-16 surrogate (not valid "
+                                       "Unicode)", ref)
     try:
         return CLIENT_MESSAGE.validate_python(raw)
     except ValidationError as exc:

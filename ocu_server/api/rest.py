@@ -18,7 +18,7 @@ router = APIRouter(prefix="/api")
 class CreateSession(BaseModel):
     """``POST /api/sessions`` body; omitted fields take the server's defaults."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)  # no bool/str for a number
 
     arena: str | None = Field(None, min_length=1, max_length=200)
     mode: ModeName | None = None
@@ -114,6 +114,20 @@ async def get_session(request: Request, session_id: str,
         lat = s.stats.lateness.values()[-samples:] * 1e3
         out["timing"]["lateness_ms"] = [round(float(x), 3) for x in lat]
     return out
+
+
+@router.post("/sessions/{session_id}/restart", status_code=201)
+async def restart_session(request: Request, session_id: str) -> CreatedSession:
+    """Replace a session (e.g. a failed one) by a fresh Trial of the same arena, mode,
+    switcher and seed under the same id; its clients are closed (4410) and reconnect.
+    404 unknown, 409 for a study trial's session (abort and retry it instead)."""
+    try:
+        s = await _manager(request).restart(session_id)
+    except KeyError:
+        raise HTTPException(404, f"no session {session_id!r}") from None
+    except ValueError as exc:
+        raise HTTPException(409, str(exc)) from None
+    return CreatedSession(id=s.id, ws=f"/ws/sessions/{s.id}")
 
 
 @router.delete("/sessions/{session_id}", status_code=204)

@@ -167,8 +167,9 @@ class _Pending:
         self.teleop_ref: int | None = None
         self.actions: deque[_Action] = deque()
 
-    def take(self) -> tuple[OperatorInput, _Action | None, int | None]:
-        """The tick's input, the action in it (if any), the highest client seq applied."""
+    def take(self, driver: str | None) -> tuple[OperatorInput, _Action | None, int | None]:
+        """The tick's input, the action in it (if any), the highest seq of the current
+        ``driver`` applied (an observer's STOP or a previous driver's action is not acked)."""
         action = self.actions.popleft() if self.actions else None
         teleop, ref = self.teleop, self.teleop_ref
         self.teleop = self.teleop_ref = None
@@ -177,7 +178,8 @@ class _Pending:
         a = action.inp
         inp = OperatorInput(teleop=teleop, goal=a.goal, cancel_goal=a.cancel_goal, loa=a.loa,
                             task_answer=a.task_answer)
-        refs = [r for r in (ref, action.ref) if r is not None]
+        own = action.ref if action.client == driver else None
+        refs = [r for r in (ref, own) if r is not None]
         return inp, action, max(refs) if refs else None
 
 
@@ -185,7 +187,8 @@ class Session:
     """One Trial under a real-time clock plus its clients. Create with :meth:`start`."""
 
     def __init__(self, session_id: str, arena: Any, trial: Trial, settings: ServerSettings, *,
-                 arena_name: str, mode: str, switcher: str, seed: int, phase_s: float) -> None:
+                 arena_name: str, mode: str, switcher: str, seed: int, phase_s: float,
+                 arena_msg: ArenaMsg | None = None) -> None:
         self.id = session_id
         self.arena = arena
         self.trial = trial
@@ -205,7 +208,7 @@ class Session:
         self.closed = False
         self._pending = _Pending()
         self._ack: int | None = None
-        self._arena_msg: ArenaMsg = arena_message(arena)
+        self._arena_msg: ArenaMsg = arena_msg if arena_msg is not None else arena_message(arena)
         lim = trial.limits
         self._limits = LimitsMsg(max_v=lim.max_v, max_reverse_v=lim.max_reverse_v,
                                  max_w=lim.max_w)
@@ -221,6 +224,14 @@ class Session:
         self._rng = np.random.default_rng(np.random.SeedSequence([seed, 0x0C0]))
         self._last_due = 0.0
         self._task: asyncio.Task[None] | None = None
+        self._teleop_wall = -math.inf  # monotonic wall time (s) of the driver's last teleop
+        self._held = False  # the loop watchdog holds the robot
+        self._failures = 0  # consecutive failed ticks
+        self.failed_ticks = 0
+        self.last_error: str | None = None
+        self.adopted = False  # a prebuilt Trial (e.g. a study's): not restartable
+        # Called once if the session fails for good (e.g. to recreate the default session).
+        self.fail_listeners: list[Callable[[Session], None]] = []
         # Hooks (e.g. a study recorder): called on the event loop after every tick with the
         # snapshot and that tick's events. A listener that raises fails the session (a study
         # must not go on silently without its record).
@@ -265,35 +276,75 @@ class Session:
                     await asyncio.sleep(0)  # catching up: still let I/O run
                     now = loop.time()
                 lateness = max(0.0, now - deadline)
+                self._watchdog(lateness)
                 if lateness > self.settings.max_catchup_s:
                     skipped = int(lateness / self.period_s)
                     k += skipped
                     self.stats.reanchors += 1
                     self.stats.skipped_ticks += skipped
-                await self._tick()
+                try:
+                    await self._tick()
+                    self._failures = 0
+                except _ListenerError:
+                    raise
+                except Exception as exc:  # this tick failed; the session goes on
+                    self._failures += 1
+                    self.failed_ticks += 1
+                    self.last_error = f"{type(exc).__name__}: {exc}"[:500]
+                    if self._failures == 1 or self.failed_ticks % 100 == 0:
+                        log.exception("session %s: tick failed (%d so far)", self.id,
+                                      self.failed_ticks)
+                    if self._failures >= self.settings.max_failed_ticks:
+                        raise
                 self.stats.record(lateness, loop.time() - now)
                 k += 1
         except asyncio.CancelledError:
             raise
-        except Exception as exc:  # one broken trial must not take the others down
+        except Exception as exc:  # it cannot go on; the others are not affected
             log.exception("session %s failed", self.id)
-            self.failed = f"{type(exc).__name__}: {exc}"
+            cause = exc.__cause__ if isinstance(exc, _ListenerError) else exc
+            self.failed = f"{type(cause).__name__}: {cause}"
             self.closed = True  # refuse new clients (4404); REST still shows why until DELETE
             for c in list(self.clients.values()):
-                c.send(ErrorMessage(code="session_failed", message=self.failed).model_dump_json())
+                c.send(ErrorMessage(code="session_failed", message=self.failed + " (restart "
+                                    f"with POST /api/sessions/{self.id}/restart)")
+                       .model_dump_json())
                 c.close_after_flush(1011, "session failed")
+            for fn in self.fail_listeners:
+                try:
+                    fn(self)
+                except Exception:
+                    log.exception("fail listener of session %s failed", self.id)
+
+    def _watchdog(self, lateness_s: float) -> None:
+        """Hold the robot while the ticks run more than ``watchdog_s`` behind wall time; the
+        hold is released once a tick is on time again (within one period)."""
+        if not self._held and lateness_s > self.settings.watchdog_s:
+            self._held = True
+            self.stats.watchdog_holds += 1
+            self.trial.set_hold(f"ticks {lateness_s:.2f} s behind wall-clock time")
+        elif self._held and lateness_s <= self.period_s:
+            self._held = False
+            self.trial.set_hold(None)
 
     async def _tick(self) -> None:
-        inp, action, ack = self._pending.take()
+        inp, action, ack = self._pending.take(self.driver)
         if ack is not None:
             self._ack = ack if self._ack is None else max(self._ack, ack)
+        limit = self.settings.wall_deadman_s
+        if (limit is not None and inp.teleop is None and self.trial.teleop_held
+                and time.monotonic() - self._teleop_wall > limit):
+            self.trial.expire_teleop(f"no teleop command for {limit:.2f} s (wall clock)")
         if self.settings.step_in_thread:
             events = await asyncio.to_thread(self.trial.step, inp)
         else:
             events = self.trial.step(inp)
         state = self.trial.snapshot()
-        for fn in self.tick_listeners:
-            fn(state, events)
+        try:
+            for fn in self.tick_listeners:
+                fn(state, events)
+        except Exception as exc:  # a study must not go on silently without its record
+            raise _ListenerError(str(exc)) from exc
         self._publish(state, events, action)
 
     # ---------------------------------------------------------------------- publishing
@@ -322,10 +373,13 @@ class Session:
         exclude = {k for k, v in (("scan", scan), ("path", path)) if v is None}
         frames: list[tuple[str, bool]] = [(msg.model_dump_json(exclude=exclude), True)]
         for ev in events:
-            if ev.type in REFUSALS:
-                self._refused(ev, action)
-                continue
-            frames.extend((m.model_dump_json(), False) for m in event_messages(ev))
+            try:
+                if ev.type in REFUSALS:
+                    self._refused(ev, action)
+                    continue
+                frames.extend((m.model_dump_json(), False) for m in event_messages(ev))
+            except Exception:  # one unencodable event never costs the tick or the session
+                log.exception("session %s: event %r not sent", self.id, ev.type)
         self._downlink(frames, state.comms)
 
     def _refused(self, ev: Event, action: _Action | None) -> None:
@@ -372,19 +426,43 @@ class Session:
     def attach(self, want_observer: bool = False) -> ClientConn:
         """Add a client; it becomes the driver if the lease is free. Queues its ``hello``."""
         c = ClientConn(uuid.uuid4().hex[:12], self.settings.outbox_limit)
-        if self.driver is None and not want_observer:
-            self.driver = c.id
+        new_driver = self.driver is None and not want_observer
+        if new_driver:
+            self._set_driver(c.id)
             c.role = "driver"
         self.clients[c.id] = c
         c.send(self.hello(c).model_dump_json())
+        if new_driver:
+            self._announce_driver("joined", skip=c.id)
         return c
 
     def detach(self, client: ClientConn) -> None:
         """Remove a client; a leaving driver releases the lease and the command is zeroed."""
         self.clients.pop(client.id, None)
         if self.driver == client.id:
-            self.driver = None
-            self._pending.teleop = Twist2D(0.0, 0.0)
+            self._set_driver(None)
+            self._announce_driver("left")
+
+    def _set_driver(self, client_id: str | None) -> None:
+        """Change the lease: the command is zeroed (never inherit a stick) and ``ack``
+        restarts with the new driver's own ``seq``."""
+        self.driver = client_id
+        self._pending.teleop = Twist2D(0.0, 0.0)
+        self._pending.teleop_ref = None
+        self._teleop_wall = -math.inf
+        self._ack = None
+
+    def _announce_driver(self, reason: str, skip: str | None = None) -> None:
+        """Tell every client (but ``skip``) its role and who drives now."""
+        for cid, c in self.clients.items():
+            if cid != skip:
+                c.send(RoleMessage(role=c.role, driver=self.driver,
+                                   reason=reason).model_dump_json())
+
+    @property
+    def hello_arena(self) -> ArenaMsg:
+        """The arena as sent in ``hello`` (encoded once)."""
+        return self._arena_msg
 
     def hello(self, c: ClientConn) -> HelloMessage:
         state = None
@@ -399,16 +477,14 @@ class Session:
         """Give ``c`` the driver lease; the previous driver becomes an observer."""
         old = self.driver
         if old == c.id:
-            c.send(RoleMessage(role="driver", driver=c.id).model_dump_json())
+            c.send(RoleMessage(role="driver", driver=c.id,
+                               reason="take_over").model_dump_json())
             return
-        self.driver = c.id
+        self._set_driver(c.id)
         c.role = "driver"
-        self._pending.teleop = Twist2D(0.0, 0.0)  # never inherit the old driver's stick
-        c.send(RoleMessage(role="driver", driver=c.id).model_dump_json())
         if old is not None and old in self.clients:
-            prev = self.clients[old]
-            prev.role = "observer"
-            prev.send(RoleMessage(role="observer", driver=c.id).model_dump_json())
+            self.clients[old].role = "observer"
+        self._announce_driver("take_over")
 
     def submit(self, c: ClientConn, msg: ClientMessage) -> list[ErrorMessage]:
         """Apply one validated client message; returns the replies (errors / warnings)."""
@@ -422,8 +498,15 @@ class Session:
             return []
         ref = msg.seq
         if c.id != self.driver:
+            if isinstance(msg, LoaCommand) and msg.loa == "stop" and \
+                    len(self._pending.actions) < self._pending.MAX_ACTIONS:
+                # An emergency stop is everyone's: an observer's STOP is queued like the
+                # driver's (and latches the same way).
+                self._pending.actions.append(_Action(OperatorInput(loa="stop"), c.id, ref))
+                return []
             return [ErrorMessage(code="not_driver", ref=ref,
-                                 message="observers cannot command; send take_over first")]
+                                 message="observers may only press STOP; send take_over "
+                                         "to command")]
         replies: list[ErrorMessage] = []
         p = self._pending
         action: OperatorInput | None = None
@@ -441,6 +524,7 @@ class Session:
                              "limits": self._limits.model_dump()}))
             p.teleop = cmd
             p.teleop_ref = ref
+            self._teleop_wall = time.monotonic()
         elif isinstance(msg, GoalCommand):
             x0, y0, x1, y1 = self._bounds
             if not (x0 <= msg.x <= x1 and y0 <= msg.y <= y1):
@@ -467,7 +551,8 @@ class Session:
             "created": self.created, "clients": len(self.clients),
             "driver_connected": self.driver is not None,
             "tick": s.tick if s is not None else 0, "t": s.t if s is not None else 0.0,
-            "failed": self.failed, "ws": f"/ws/sessions/{self.id}",
+            "failed": self.failed, "failed_ticks": self.failed_ticks,
+            "last_error": self.last_error, "ws": f"/ws/sessions/{self.id}",
         }
 
     def detail(self) -> dict[str, Any]:
@@ -486,6 +571,10 @@ class Session:
                                 "dropped_states": c.dropped_states}
                          for c in self.clients.values()}
         return out
+
+
+class _ListenerError(RuntimeError):
+    """A tick listener raised: fatal for the session (a study must keep its record)."""
 
 
 def phase_for(index: int, period_s: float) -> float:

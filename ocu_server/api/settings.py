@@ -23,6 +23,11 @@ def default_web_dir() -> Path:
     return here if here.is_dir() else Path.cwd() / "web"
 
 
+def env_list(name: str) -> list[str]:
+    """A comma- or space-separated environment variable as a list (empty when unset)."""
+    return [x for x in os.environ.get(name, "").replace(",", " ").split() if x]
+
+
 class ServerSettings(BaseModel):
     """How the server runs: bind address, the default session, limits of the protocol.
 
@@ -49,9 +54,22 @@ class ServerSettings(BaseModel):
     rate_limit_burst: float = Field(100.0, ge=1.0)  # token bucket capacity (messages)
     outbox_limit: int = Field(64, ge=2)  # queued frames per client before states are dropped
     max_catchup_s: float = Field(2.0, gt=0.0)  # later than this: re-anchor instead of catching up
+    # Safety in wall-clock time (independent of the simulated deadman): a held teleop command
+    # expires after ``wall_deadman_s`` without a fresh one from the driver (None: off), and a
+    # session whose ticks run more than ``watchdog_s`` late holds its robot until it catches up.
+    wall_deadman_s: float | None = Field(0.5, gt=0.0)
+    watchdog_s: float = Field(0.5, gt=0.0)
+    max_failed_ticks: int = Field(20, ge=1)  # consecutive failed ticks before a session fails
+    max_body_bytes: int = Field(1024 * 1024, ge=1024)  # larger REST bodies: 413
     step_in_thread: bool = False  # run Trial.step in a worker thread instead of the event loop
     allowed_origins: list[str] = Field(default_factory=list)  # extra WS origins, e.g. a dev UI
-    allowed_hosts: list[str] = Field(default_factory=list)  # extra Host names when on loopback
+    # Host names (besides loopback names and, off loopback, IP literals) the server answers
+    # to: ``--allowed-host`` (repeatable) or ``$OCU_SIM_ALLOWED_HOSTS`` (comma-separated).
+    allowed_hosts: list[str] = Field(default_factory=lambda: env_list("OCU_SIM_ALLOWED_HOSTS"))
+    # Optional token a driver or observer needs (``--operator-token``; the page gets it from
+    # its join link ``/?token=...``). None: anyone who can reach the server may join.
+    operator_token: str | None = Field(
+        default_factory=lambda: os.environ.get("OCU_SIM_OPERATOR_TOKEN") or None, min_length=8)
     web_dir: Path = Field(default_factory=default_web_dir)
     open_browser: bool = False
     camera: bool = True  # the robot-camera view (``api/camera.py``, needs the optional viser)

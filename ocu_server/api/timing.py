@@ -50,6 +50,7 @@ class TickStats:
         self.late_ticks = 0  # ticks that started more than one period late
         self.reanchors = 0  # times the schedule was moved because it fell too far behind
         self.skipped_ticks = 0  # ticks given up by re-anchoring
+        self.watchdog_holds = 0  # times the loop watchdog held the robot (ticks too late)
 
     def record(self, lateness_s: float, work_s: float) -> None:
         self.lateness.add(lateness_s)
@@ -69,6 +70,7 @@ class TickStats:
             "late_ticks": self.late_ticks,
             "reanchors": self.reanchors,
             "skipped_ticks": self.skipped_ticks,
+            "watchdog_holds": self.watchdog_holds,
         }
 
 

@@ -35,7 +35,8 @@ __all__ = [
 
 
 class _In(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: no bool or string stands for a number (REST bodies)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class RegisterParticipant(_In):

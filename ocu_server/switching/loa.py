@@ -4,6 +4,11 @@ Zeroing (EMICS.md: "on every LOA change the commanded velocity is set to zero fi
 any change :attr:`LoaMux.zero_pending` is True and the next :meth:`LoaMux.select` returns
 zero (and clears it), so the robot receives one zero command on the tick of the change and a
 stale command of the old LOA never leaks into the new one.
+
+Stop latch (default): a STOP requested by a person (the operator, or the experimenter through
+``person=True``) holds until a person chooses another LOA; while it holds the switcher may not
+leave stop (:meth:`LoaMux.switcher_toggle` is refused). ``stop_latch=False`` restores the 2017
+behaviour, where the EMICS toggle takes stop to teleoperation (``TrialConfig.stop_latch``).
 """
 
 from __future__ import annotations
@@ -75,7 +80,7 @@ class LoaMux:
     """Holds the current LOA under a control mode's policy and selects the robot command."""
 
     def __init__(self, mode: ControlMode | str, initial_loa: Loa | None = None,
-                 policy: ModePolicy | None = None) -> None:
+                 policy: ModePolicy | None = None, stop_latch: bool = True) -> None:
         from ocu_server.switching.modes import policy_for
 
         self.policy = policy or policy_for(mode)
@@ -83,15 +88,31 @@ class LoaMux:
         self.loa: Loa = initial_loa if initial_loa is not None else self.policy.initial_loa
         self.zero_pending = False
         self.history: list[LoaChange] = []
+        self.stop_latch = stop_latch
+        self.stop_latched = False  # a person's STOP holds (only a person may leave it)
+        self._before_stop: Loa | None = None  # the LOA a latched stop interrupted
 
     def request(self, loa: Loa | str, initiator: Initiator | str, t: float,
-                decision: SwitchDecision | None = None) -> LoaChange | Refusal:
-        """Ask for ``loa`` at sim time ``t`` (s). Returns the change or a refusal."""
+                decision: SwitchDecision | None = None,
+                person: bool | None = None) -> LoaChange | Refusal:
+        """Ask for ``loa`` at sim time ``t`` (s). Returns the change or a refusal.
+
+        ``person`` says the request comes from a person (default: the operator does; pass
+        True for the experimenter's ``system`` requests): only a person's STOP latches, and
+        only a person may leave a latched stop. Leaving a latched stop, the operator may also
+        resume the LOA the stop interrupted where the mode would not let them pick it (``ri``).
+        """
         from ocu_server.switching.modes import Initiator
 
         loa = Loa(loa)
         who = Initiator(initiator)
-        if who is Initiator.OPERATOR and loa not in self.policy.operator_loas:
+        by_person = (who is Initiator.OPERATOR) if person is None else person
+        if self.stop_latched and loa is not Loa.STOP and not by_person:
+            return Refusal(who, loa, self.loa, t,
+                           "stop was requested by a person and holds until a person "
+                           "chooses another LOA")
+        resume = self.stop_latched and loa is self._before_stop
+        if who is Initiator.OPERATOR and loa not in self.policy.operator_loas and not resume:
             allowed = ", ".join(sorted(x.value for x in self.policy.operator_loas))
             return Refusal(who, loa, self.loa, t,
                            f"mode {self.mode.value}: the operator may not request {loa.value} "
@@ -100,6 +121,9 @@ class LoaMux:
             return Refusal(who, loa, self.loa, t,
                            f"mode {self.mode.value}: the switcher may not change the LOA")
         if loa is self.loa:
+            if loa is Loa.STOP and by_person and self.stop_latch and not self.stop_latched:
+                self.stop_latched = True  # a person's STOP latches a stop the switcher made
+                self._before_stop = None
             return Refusal(who, loa, self.loa, t, f"already in {loa.value}")
         reason = (decision.reason() if decision is not None
                   else f"{who.value} requested {loa.value}")
@@ -112,11 +136,18 @@ class LoaMux:
         self.loa = loa
         self.zero_pending = True
         self.history.append(change)
+        if loa is Loa.STOP and by_person and self.stop_latch:
+            self.stop_latched = True
+            self._before_stop = change.previous
+        elif loa is not Loa.STOP:
+            self.stop_latched = False
+            self._before_stop = None
         return change
 
     def switcher_toggle(self, t: float, decision: SwitchDecision | None = None
                         ) -> LoaChange | Refusal:
-        """Apply the EMICS toggle (teleoperation <-> autonomy, stop -> teleoperation)."""
+        """Apply the EMICS toggle (teleoperation <-> autonomy, stop -> teleoperation;
+        refused while a person's stop is latched)."""
         from ocu_server.switching.modes import Initiator
 
         return self.request(self.loa.toggled(), Initiator.EMICS, t, decision)

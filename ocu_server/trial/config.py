@@ -52,6 +52,10 @@ class TrialConfig(BaseModel):
     deadman_s: float | None = Field(
         default=0.5, gt=0.0, description="teleop command expires after this long without a "
                                          "fresh one (s); None disables")
+    stop_latch: bool = Field(
+        default=True, description="a STOP requested by a person holds until a person chooses "
+                                  "another LOA (switchers frozen meanwhile); False: the 2017 "
+                                  "EMICS toggle may take stop to teleoperation")
     waypoint_radius_m: float = Field(default=0.5, gt=0.0,
                                      description="a route waypoint counts as reached "
                                                  "within this distance (m)")

@@ -125,7 +125,7 @@ class Trial:
         elif cfg.switcher == "threshold":
             self.switcher = ThresholdSwitcher(cfg.threshold)
         initial = Loa(cfg.initial_loa) if cfg.initial_loa is not None else None
-        self.mux = LoaMux(cfg.mode, initial)
+        self.mux = LoaMux(cfg.mode, initial, stop_latch=cfg.stop_latch)
         self.tasks = TaskManager()
 
         # Held commands and latest outputs.
@@ -147,6 +147,7 @@ class Trial:
         self._noise_active = False
         self._fresh_scan = False  # a scan arrived that the localiser has not used yet
         self._ended = False       # the time limit was reached
+        self._hold: str | None = None  # a safety hold (the server's loop watchdog): cmd zero
 
         # Ticks per sub-rate (validated to be whole by TrialConfig).
         self._nav_every = round(cfg.sim_rate_hz / cfg.nav_rate_hz)
@@ -213,7 +214,11 @@ class Trial:
             self._run_switcher(t)
 
         # Zero on the tick of an LOA change: stale commands never leak into the next LOA.
-        cmd = self.mux.select(self._teleop_cmd, self._autonomy_cmd)
+        # Autonomy drives only towards an active goal: zero on every terminal goal status.
+        autonomy_cmd = self._autonomy_cmd if self._goal_status == "active" else ZERO_TWIST
+        cmd = self.mux.select(self._teleop_cmd, autonomy_cmd)
+        if self._hold is not None:
+            cmd = ZERO_TWIST
         self._cmd = cmd
 
         before = state.pose
@@ -303,15 +308,17 @@ class Trial:
                 self._emit(t, "deadman", reason=f"no teleop command for {limit:.2f} s")
 
     # -- operator-level actions (also used by the server / experimenter) ----------------------
-    def request_loa(self, t: float, loa: str, initiator: Initiator) -> bool:
-        """Ask for an LOA change; emits ``loa_changed`` or ``loa_refused``."""
+    def request_loa(self, t: float, loa: str, initiator: Initiator,
+                    person: bool | None = None) -> bool:
+        """Ask for an LOA change; emits ``loa_changed`` or ``loa_refused``. ``person``: the
+        request is a person's (default: the operator's are; see ``LoaMux.request``)."""
         try:
             target = Loa(loa)
         except ValueError:
             self._emit(t, "loa_refused", requested=loa, initiator=initiator.value,
                        reason=f"unknown LOA {loa!r}")
             return False
-        outcome = self.mux.request(target, initiator, t)
+        outcome = self.mux.request(target, initiator, t, person=person)
         if isinstance(outcome, LoaChange):
             self._on_loa_change(outcome)
             return True
@@ -344,6 +351,31 @@ class Trial:
         self._autonomy_cmd = ZERO_TWIST
         self._expert_cmd = None
         self._set_goal_status(t, "cancelled", "cancelled by the operator")
+
+    @property
+    def teleop_held(self) -> bool:
+        """True while a non-zero teleop command is held (the deadman has not expired it)."""
+        return self._teleop_cmd != ZERO_TWIST
+
+    def expire_teleop(self, reason: str) -> None:
+        """Zero the held teleop command now (the server's wall-clock deadman); emits
+        ``deadman`` (``clock: wall``) when it was driving the robot."""
+        if self._teleop_cmd == ZERO_TWIST:
+            return
+        self._teleop_cmd = ZERO_TWIST
+        self._deadman_fired = True
+        if self.mux.loa == Loa.TELEOPERATION:
+            self._emit(self.clock.t, "deadman", reason=reason, clock="wall")
+
+    def set_hold(self, reason: str | None) -> None:
+        """Hold the robot (command zero, LOA unchanged) while ``reason`` is set, e.g. while
+        the server's loop falls behind wall-clock time; None releases. Emits ``watchdog``."""
+        if (reason is None) == (self._hold is None):
+            self._hold = reason
+            return
+        self._hold = reason
+        self._emit(self.clock.t, "watchdog", active=reason is not None,
+                   reason=reason or "caught up")
 
     def trigger_task(self, kind: str = "mental_rotation") -> None:
         """Start a secondary task by hand (experimenter)."""
@@ -404,7 +436,9 @@ class Trial:
 
     def _navigate(self, t: float, state: RobotState) -> None:
         if self._goal is None or self._goal_status != "active":
+            # No active goal (none yet, or succeeded / aborted / cancelled): autonomy is zero.
             self._expert_cmd = None
+            self._autonomy_cmd = ZERO_TWIST
             return
         # The expert: perfect static map, true pose, true velocity, no laser, no recovery.
         self._expert_cmd = self.expert.update(t, state.pose, state.v, state.w, None)
@@ -425,17 +459,22 @@ class Trial:
         else:
             self._autonomy_cmd = ZERO_TWIST
         if self.expert.status == "succeeded":
-            # Reached under teleoperation: the expert's goal tolerance decides.
+            # Reached (under either LOA): the expert's goal tolerance decides. The robot's
+            # own command is zeroed on this tick: it must not coast on after the goal.
             self.autonomy.cancel()
             self._expert_cmd = None
+            self._autonomy_cmd = ZERO_TWIST
             self._set_goal_status(t, "succeeded", "goal reached")
         elif self.expert.status == "aborted":
             self._expert_cmd = None
+            self._autonomy_cmd = ZERO_TWIST
             self.autonomy.cancel()
             self._set_goal_status(t, "aborted", self.expert.status_reason)
 
     def _run_switcher(self, t: float) -> None:
         assert self.switcher is not None
+        if self.mux.stop_latched:
+            return  # a person's STOP holds: the switcher is frozen until a person moves on
         expert_v = self._expert_cmd.v if self._expert_cmd is not None else 0.0
         cmd_v = self._cmd.v
         decision = self.switcher.update(expert_v, cmd_v, self.goal_active)
