@@ -22,13 +22,14 @@ from collections import deque
 from collections.abc import AsyncIterator, Callable
 from types import TracebackType
 from typing import Any
-from urllib.parse import urlsplit, urlunsplit
+from urllib.parse import urlencode, urlsplit, urlunsplit
 
 from websockets.asyncio.client import ClientConnection
 from websockets.asyncio.client import connect as ws_connect
 from websockets.exceptions import ConnectionClosed
 
 from ocu_server.api.protocol import (
+    PROTOCOL_VERSION,
     SERVER_MESSAGE,
     ErrorMessage,
     HelloMessage,
@@ -48,15 +49,37 @@ class OcuClientError(RuntimeError):
         self.code = code
 
 
-def ws_url(base_url: str, session_id: str, role: str | None = None) -> str:
-    """``http://host:port`` (or ``ws://``) -> ``ws://host:port/ws/sessions/{id}[?role=...]``."""
+def ws_url(base_url: str, session_id: str, role: str | None = None,
+           token: str | None = None) -> str:
+    """``http://host:port`` (or ``ws://``) -> ``ws://host:port/ws/sessions/{id}[?role=...]``
+    (``&token=...``: the server's operator token, when it has one)."""
     parts = urlsplit(base_url)
     scheme = {"http": "ws", "https": "wss"}.get(parts.scheme, parts.scheme)
     if scheme not in ("ws", "wss"):
         raise ValueError(f"base_url must be http(s):// or ws(s)://, got {base_url!r}")
-    query = f"role={role}" if role else ""
+    params = {k: v for k, v in (("role", role), ("token", token)) if v}
+    query = urlencode(params)
     prefix = parts.path.rstrip("/")  # a server mounted under a path (reverse proxy)
     return urlunsplit((scheme, parts.netloc, f"{prefix}/ws/sessions/{session_id}", query, ""))
+
+
+def check_protocol(first_frame: str | bytes) -> None:
+    """Refuse a ``hello`` of another major protocol version (``protocol`` is an integer
+    major version, or ``"major.minor"``) with a clear :class:`OcuClientError`."""
+    try:
+        raw = json.loads(first_frame)
+    except ValueError:
+        return  # not JSON: the hello validation reports it
+    if not isinstance(raw, dict) or raw.get("type") != "hello":
+        return
+    version = raw.get("protocol")
+    try:
+        major = int(str(version).split(".", 1)[0])
+    except ValueError:
+        major = -1
+    if major != PROTOCOL_VERSION:
+        raise OcuClientError(f"the server speaks OCU protocol {version}, this client speaks "
+                             f"protocol {PROTOCOL_VERSION}: update the client (or the server)")
 
 
 class OcuClient:
@@ -86,12 +109,15 @@ class OcuClient:
     @classmethod
     async def connect(cls, base_url: str, session_id: str = "default", *,
                       role: str | None = None, origin: str | None = None,
-                      timeout: float = 10.0, max_queue: int = 10_000) -> OcuClient:
-        """Connect and wait for ``hello``; ``role="observer"`` never takes the driver lease.
+                      timeout: float = 10.0, max_queue: int = 10_000,
+                      token: str | None = None) -> OcuClient:
+        """Connect and wait for ``hello``; ``role="observer"`` never takes the driver lease;
+        ``token``: the server's operator token (``--operator-token``), if it has one.
 
-        Raises :class:`OcuClientError` (with the close code, e.g. 4404) if refused.
+        Raises :class:`OcuClientError` (with the close code, e.g. 4404) if refused, or if the
+        server speaks another major protocol version than this client.
         """
-        url = ws_url(base_url, session_id, role)
+        url = ws_url(base_url, session_id, role, token)
         try:
             ws = await ws_connect(url, origin=origin, open_timeout=timeout,  # type: ignore[arg-type]
                                   max_size=8 * 1024 * 1024, compression=None)
@@ -103,7 +129,16 @@ class OcuClient:
             code = exc.rcvd.code if exc.rcvd is not None else None
             reason = exc.rcvd.reason if exc.rcvd is not None else ""
             raise OcuClientError(f"connection closed: {code} {reason}", code) from None
-        msg = SERVER_MESSAGE.validate_json(first)
+        try:
+            check_protocol(first)
+        except OcuClientError:
+            await ws.close()
+            raise
+        try:
+            msg = SERVER_MESSAGE.validate_json(first)
+        except ValueError as exc:
+            await ws.close()
+            raise OcuClientError(f"malformed hello: {exc}") from None
         if not isinstance(msg, HelloMessage):
             await ws.close()
             raise OcuClientError(f"expected hello, got {msg.type}")
