@@ -8,8 +8,10 @@ trial's ``task_prompt`` of kind ``tlx`` (valid for that trial's TLX only).
 A started trial runs as a live session (``SessionManager.adopt``) whose tick listener feeds the
 trial's :class:`~ocu_server.experiment.recorder.TrialRecorder`; when the Trial ends the trial is
 completed in the store and the session's clients get the TLX prompt (docs/protocol.md).
-Everything here runs on the server's event loop, between ticks, so the Store (one SQLite
-connection) is never used concurrently.
+Requests and tick listeners run on the server's event loop, between ticks, on one SQLite
+connection. The metrics (read-only, slow) run in a worker thread on their own connection to
+the same database file, so they never block the loop. A trial's start still prepares the trial
+on the loop: it writes the store, whose one connection must not be used from two threads.
 
 Errors: a :class:`StudyError` is answered as JSON ``{"code", "message"}`` with 404 (unknown
 study/participant/trial), 422 (malformed input: bad code, bad TLX, bad study) or 409 (refused
@@ -18,6 +20,7 @@ now: out of order, a trial already running, wrong status); nothing was written.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import secrets
 from dataclasses import dataclass, field
@@ -82,6 +85,7 @@ class LiveTrial:
     prompts_sent: bool = False
     tlx: dict[str, Any] | None = None  # the TLX prompt, until the TLX is stored
     tlx_sent_to: set[str] = field(default_factory=set)  # client ids
+    own_store: Store | None = None  # the connection the trial was prepared on (closed at end)
 
     @property
     def trial_id(self) -> int:
@@ -314,9 +318,12 @@ async def start_trial(request: Request, study: str, code: str,
         if lt.finished and lt.study == study and lt.run.record.participant == code:
             del st.live[tid]
             await manager.delete(lt.session.id)
-    run = st.service.start(study, StartTrial(participant=code, trial_id=b.trial_id,
-                                             force=b.force),
-                           config_override={"sim_rate_hz": settings.sim_rate_hz})
+    req = StartTrial(participant=code, trial_id=b.trial_id, force=b.force)
+    override = {"sim_rate_hz": settings.sim_rate_hz}
+    # Preparing a trial (arena load, Trial construction) writes the store on its one
+    # connection, so it stays on the loop (see the module docstring; issue 10 item 6).
+    own: Store | None = None
+    run = st.service.start(study, req, config_override=override)
     tid = run.record.id
     cfg = run.trial.config
     try:
@@ -326,9 +333,11 @@ async def start_trial(request: Request, study: str, code: str,
                                       session_id=f"trial-{tid}")
     except (SessionLimitError, ValueError) as exc:
         st.service.abort(run, AbortTrial(reason=f"could not start the session: {exc}"))
+        if own is not None:
+            own.close()
         raise HTTPException(429 if isinstance(exc, SessionLimitError) else 409,
                             str(exc)) from None
-    lt = LiveTrial(run=run, session=session, study=study)
+    lt = LiveTrial(run=run, session=session, study=study, own_store=own)
     lt.initial_prompts = [e.data for e in run.trial.events if e.type == "task_prompt"] \
         if run.is_baseline else []
     st.live[tid] = lt
@@ -380,6 +389,9 @@ def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
             st.service.abort(lt.run, AbortTrial(reason="the live session was closed"))
         except StudyError as exc:
             log.warning("trial %s: %s", lt.trial_id, exc)
+    if lt.own_store is not None:
+        lt.own_store.close()
+        lt.own_store = None
 
 
 # -------------------------------------------------------------------------- live trials
@@ -477,7 +489,21 @@ async def metrics(request: Request, trial_id: int) -> dict[str, Any]:
 
     from ocu_server.experiment.store import to_json
 
-    out: dict[str, Any] = json.loads(to_json(_state(request).service.metrics(trial_id)))
+    st = _state(request)
+    if str(st.store.path) == ":memory:":
+        result = st.service.metrics(trial_id)
+    else:
+        path = st.store.path
+
+        def compute() -> Any:  # off the loop, on its own connection
+            store = Store(path, recover=False, check_same_thread=False)
+            try:
+                return ExperimentService(store).metrics(trial_id)
+            finally:
+                store.close()
+
+        result = await asyncio.to_thread(compute)
+    out: dict[str, Any] = json.loads(to_json(result))
     return out
 
 

@@ -277,7 +277,9 @@ class Session:
                     now = loop.time()
                 lateness = max(0.0, now - deadline)
                 self._watchdog(lateness)
-                if lateness > self.settings.max_catchup_s:
+                # Further behind than the watchdog allows: give the missed ticks up (the
+                # robot was held meanwhile) rather than racing through them.
+                if lateness > min(self.settings.max_catchup_s, self.settings.watchdog_s):
                     skipped = int(lateness / self.period_s)
                     k += skipped
                     self.stats.reanchors += 1
@@ -318,12 +320,12 @@ class Session:
 
     def _watchdog(self, lateness_s: float) -> None:
         """Hold the robot while the ticks run more than ``watchdog_s`` behind wall time; the
-        hold is released once a tick is on time again (within one period)."""
+        hold is released once a tick is less than half that late again (hysteresis)."""
         if not self._held and lateness_s > self.settings.watchdog_s:
             self._held = True
             self.stats.watchdog_holds += 1
             self.trial.set_hold(f"ticks {lateness_s:.2f} s behind wall-clock time")
-        elif self._held and lateness_s <= self.period_s:
+        elif self._held and lateness_s <= self.settings.watchdog_s / 2:
             self._held = False
             self.trial.set_hold(None)
 
