@@ -53,6 +53,8 @@ def run_server(host: str = "127.0.0.1", port: int = 8000, arena: str = "sim_maze
                                   sim_rate_hz=sim_rate_hz, log_level=log_level, **extra)
     if web_dir is not None:
         fields["web_dir"] = Path(web_dir)
+    if fields.get("operator_token") == "auto":  # --operator-token without a value
+        fields["operator_token"] = secrets.token_urlsafe(16)
     settings = ServerSettings(**fields)
     if settings.experimenter_token is None:  # neither --token nor $OCU_SIM_TOKEN: a random one
         settings = settings.model_copy(update={"experimenter_token": secrets.token_urlsafe(16)})
@@ -66,7 +68,11 @@ def run_server(host: str = "127.0.0.1", port: int = 8000, arena: str = "sim_maze
     url = server_url(settings.host, settings.port)
     print(f"ocu-sim: serving arena {settings.arena!r} (mode {settings.mode}) at {url}  "
           f"[default session {settings.default_session!r}, API docs {url}docs]", flush=True)
-    print(f"ocu-sim: experimenter console {url}experimenter.html  "
+    join = f"?token={settings.operator_token}" if settings.operator_token else ""
+    if join:
+        print(f"ocu-sim: operator join link {url}{join}  (the page and WebSockets need the "
+              "operator token)", flush=True)
+    print(f"ocu-sim: experimenter console {url}experimenter.html{join}  "
           f"[token {settings.experimenter_token}]", flush=True)
     if not settings.loopback:
         print("ocu-sim: WARNING: listening on a non-loopback address; anyone who can reach "
@@ -103,6 +109,14 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
                         help="experiment database (SQLite; default under the user data dir)")
     parser.add_argument("--token", dest="experimenter_token", default=None,
                         help="experimenter console token (default $OCU_SIM_TOKEN, else random)")
+    parser.add_argument("--allowed-host", dest="allowed_hosts", action="append", default=None,
+                        metavar="NAME", help="a host name the server answers to besides "
+                        "localhost and IP literals (repeatable; default $OCU_SIM_ALLOWED_HOSTS, "
+                        "comma-separated); other Host headers get 400 (DNS-rebinding guard)")
+    parser.add_argument("--operator-token", default=None, nargs="?", const="auto",
+                        metavar="TOKEN", help="require this token to join a session (no "
+                        "value: a random one; default $OCU_SIM_OPERATOR_TOKEN, else none); "
+                        "the join link printed at start carries it")
     parser.add_argument("--log-level", default="info",
                         choices=["critical", "error", "warning", "info", "debug"])
 
@@ -124,6 +138,10 @@ def _experiment_args(args: argparse.Namespace) -> dict[str, Any]:
         out["db"] = Path(args.db)
     if getattr(args, "experimenter_token", None):
         out["experimenter_token"] = args.experimenter_token
+    if getattr(args, "allowed_hosts", None):
+        out["allowed_hosts"] = list(args.allowed_hosts)
+    if getattr(args, "operator_token", None):
+        out["operator_token"] = args.operator_token
     return out
 
 

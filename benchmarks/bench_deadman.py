@@ -1,0 +1,121 @@
+"""Wall-clock deadman (issue 10 item 3): time from the driver's last ``teleop`` to the first
+``state`` with a zero command, in wall-clock seconds, on an idle server and under overload
+(8 autonomy sessions driving to far goals + the teleop session, on this machine's cores).
+
+Starts ``python -m ocu_server.api.serve`` as a subprocess on a free loopback port. Each trial:
+the driver sends ``teleop`` (rotate in place) at 20 Hz for 1 s, then stops; we time until a
+received state has ``cmd == 0``. Target: <= 0.7 s (p100) idle and overloaded.
+
+Usage: ``python benchmarks/bench_deadman.py [--trials 5] [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ocu_server.client import OcuClient  # noqa: E402
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+async def _one(c: OcuClient) -> float:
+    loop = asyncio.get_running_loop()
+    end = loop.time() + 1.0
+    while loop.time() < end:
+        await c.teleop(0.0, 0.4)
+        await asyncio.sleep(0.05)
+    await c.teleop(0.0, 0.4)
+    t_last = time.perf_counter()
+    c.drain()
+    while True:
+        s = await c.next_state(10.0)
+        if s.cmd.v == 0.0 and s.cmd.w == 0.0:
+            return time.perf_counter() - t_last
+
+
+async def _busy(url: str, sid: str, stop: asyncio.Event) -> None:
+    """An autonomy session driving along its route (goal after goal)."""
+    async with await OcuClient.connect(url, sid) as c:
+        arena = c.hello.arena
+        idx = -1
+        while not stop.is_set():
+            s = await c.next_state(10.0)
+            if s.goal_status != "active" or s.route_index != idx:
+                idx = s.route_index
+                wp = arena.waypoints[arena.route[min(idx, len(arena.route) - 1)]]
+                await c.goal(wp.x, wp.y, wp.theta)
+
+
+async def bench(url: str, trials: int, overload: int) -> list[float]:
+    with httpx.Client(base_url=url, timeout=60.0) as h:
+        sid = h.post("/api/sessions", json={"mode": "teleop", "seed": 1}).json()["id"]
+        busy = [h.post("/api/sessions", json={"mode": "autonomy", "seed": i}).json()["id"]
+                for i in range(overload)]
+    stop = asyncio.Event()
+    tasks = [asyncio.create_task(_busy(url, b, stop)) for b in busy]
+    await asyncio.sleep(2.0 if overload else 0.5)
+    out: list[float] = []
+    async with await OcuClient.connect(url, sid) as c:
+        for _ in range(trials):
+            out.append(await _one(c))
+            await asyncio.sleep(0.3)
+    stop.set()
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
+    with httpx.Client(base_url=url, timeout=60.0) as h:
+        for s in [sid, *busy]:
+            h.delete(f"/api/sessions/{s}")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--overload", type=int, default=8, help="autonomy sessions (default 8)")
+    ap.add_argument("--quick", action="store_true", help="3 trials")
+    args = ap.parse_args()
+    trials = 3 if args.quick else args.trials
+    port = _free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "ocu_server.api.serve", "--port", str(port),
+                             "--no-camera", "--log-level", "warning", "--arena", "sim_maze"],
+                            env=env, stdout=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(300):
+            try:
+                if httpx.get(url + "/api/health", timeout=1.0).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.1)
+        for label, n in (("idle", 0), (f"overloaded ({args.overload} autonomy + 1 teleop)",
+                                      args.overload)):
+            t = asyncio.run(bench(url, trials, n))
+            print(f"last teleop -> cmd 0, {label}: max {max(t):.3f} s, "
+                  f"median {sorted(t)[len(t) // 2]:.3f} s over {len(t)} (target <= 0.7 s)")
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+if __name__ == "__main__":
+    main()
