@@ -185,7 +185,9 @@ def open_ocu(browser: Any, server: LiveServer, *, arena: str = "training", mode:
              camera: bool = False, join: bool = True) -> OcuPage:
     """A new browser context and page on a new session; joined unless ``join`` is False."""
     sid = server.create_session(arena=arena, mode=mode)
-    ctx = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
+    # bypass_csp: Playwright's wait_for_function evaluates strings (eval), which the server's
+    # CSP forbids; tests/test_browser_csp.py checks the pages under the real CSP.
+    ctx = browser.new_context(viewport=VIEWPORT, device_scale_factor=1, bypass_csp=True)
     ctx.add_init_script(INIT_SCRIPT)
     page = ctx.new_page()
     ocu = OcuPage(page=page, server=server, session_id=sid)

@@ -256,7 +256,7 @@ def test_browser_task_prompt_answer(ocu_factory: Factory, cards: bool) -> None:
 def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
     o = ocu_factory(arena="training", mode="teleop")
     o.wait_js("document.getElementById('role-text').textContent === 'driver'")
-    ctx = browser.new_context(viewport={"width": 1280, "height": 800})
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
     try:
         from browser_fixture import INIT_SCRIPT, camera_off_route
 

@@ -40,7 +40,9 @@ def exp_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]
 
 
 def _page(browser: Any, errors: list[str]) -> Any:
-    ctx = browser.new_context(viewport=VIEWPORT, device_scale_factor=1)
+    # bypass_csp: Playwright's wait_for_function evaluates strings (eval), which the server's
+    # CSP forbids; tests/test_browser_csp.py checks the pages under the real CSP.
+    ctx = browser.new_context(viewport=VIEWPORT, device_scale_factor=1, bypass_csp=True)
     ctx.add_init_script(INIT_SCRIPT)
     page = ctx.new_page()
     page.on("pageerror", lambda exc: errors.append(f"pageerror: {exc}"))

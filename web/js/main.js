@@ -138,8 +138,15 @@ function command(obj) {
 }
 
 function requestLoa(loa) {
-  // STOP also forgets held keys so nothing resumes after it.
-  if (loa === "stop") teleop.releaseAll();
+  // STOP also forgets held keys so nothing resumes after it. An emergency stop is everyone's:
+  // observers may send it too (the server accepts STOP from any client; it latches).
+  if (loa === "stop") {
+    teleop.releaseAll();
+    if (ui.role !== "driver" && ui.conn && ui.conn.state === "open") {
+      ui.conn.send({ type: "loa", loa });
+      return;
+    }
+  }
   command({ type: "loa", loa });
 }
 
@@ -185,7 +192,25 @@ function updateDriveHint() {
   }
 }
 
+// The protocol major version this page speaks (docs/protocol.md); another one is refused.
+const PROTOCOL_MAJOR = 1;
+
+function protocolMajor(v) {
+  const major = Number.parseInt(String(v).split(".")[0], 10);
+  return Number.isNaN(major) ? -1 : major;
+}
+
 async function onHello(m) {
+  if (protocolMajor(m.protocol) !== PROTOCOL_MAJOR) {
+    const text = `This server speaks OCU protocol ${m.protocol}; this page speaks protocol ` +
+      `${PROTOCOL_MAJOR}. Reload the page (or update the server).`;
+    if (ui.conn) ui.conn.close();
+    ui.incompatible = text;
+    $("conn").dataset.state = "closed";
+    $("conn-text").textContent = "incompatible server";
+    alerts.toast({ title: "Incompatible server", body: text, kind: "error", ms: 600000 });
+    return;
+  }
   ui.hello = m;
   setRole(m.role);
   teleop.setLimits(m.limits);
@@ -236,12 +261,21 @@ function onMessage(m) {
   switch (m.type) {
     case "hello": onHello(m); break;
     case "state": onState(m); break;
-    case "role":
+    case "role": {
+      const was = ui.role;
       setRole(m.role);
-      alerts.toast({ title: m.role === "driver" ? "You are the driver" : "Another operator took over",
-        body: m.role === "driver" ? "keyboard, gamepad and map goals are live" : "you are now observing",
-        kind: m.role === "driver" ? "info" : "warning" });
+      if (m.reason === "left" && m.role === "observer") {
+        alerts.toast({ title: "The driver left", body: "take over to drive (STOP works for everyone)",
+          kind: "warning", ms: 8000 });
+      } else if (m.reason === "joined" && m.role === "observer") {
+        alerts.toast({ title: "A driver joined", body: "you are observing", kind: "info", ms: 4000 });
+      } else if (m.role !== was || m.role === "driver") {
+        alerts.toast({ title: m.role === "driver" ? "You are the driver" : "Another operator took over",
+          body: m.role === "driver" ? "keyboard, gamepad and map goals are live" : "you are now observing",
+          kind: m.role === "driver" ? "info" : "warning" });
+      }
       break;
+    }
     case "loa_changed":
       alerts.loaChanged(m);
       whyPanel.loaChanged(m);
