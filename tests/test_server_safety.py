@@ -515,15 +515,23 @@ def test_session_and_trial_construction_run_off_the_event_loop(live_server: Live
 
 # ------------------------------------------------------------------ 14: memory
 def test_deleted_sessions_are_freed(live_server: LiveServer) -> None:
+    """A deleted session (with its camera view started, as the page does) is collected at
+    DELETE: before, its garbage cycles were frozen by the next create and never freed
+    (~10 MB per session)."""
+    pytest.importorskip("viser")
+    assert live_server.app.state.camera is not None
     refs: list[weakref.ref[Any]] = []
-    for i in range(5):
-        sid = live_server.create_session(mode="hi", seed=100 + i)
-        s = live_server.app.state.manager.get(sid)
-        refs.append(weakref.ref(s.trial))
-        refs.append(weakref.ref(s))
-        del s
-        live_server.delete_session(sid)
-    live_server.call(asyncio.sleep(0.2))
-    gc.collect()
-    alive = [r() for r in refs if r() is not None]
-    assert not alive, [type(a).__name__ for a in alive]
+    with live_server.http() as h:
+        for i in range(4):
+            sid = live_server.create_session(mode="hi", seed=100 + i)
+            s = live_server.app.state.manager.get(sid)
+            refs += [weakref.ref(s.trial), weakref.ref(s)]
+            del s
+            assert h.get(f"/api/sessions/{sid}/camera").json()["enabled"]
+            live_server.delete_session(sid)
+        keep = live_server.create_session(mode="hi", seed=99)  # freezes the survivors
+    gc.collect()  # frozen objects would survive this
+    alive = [type(r()).__name__ for r in refs if r() is not None]
+    assert alive == []
+    assert live_server.app.state.camera.clients(sid) == 0
+    live_server.delete_session(keep)

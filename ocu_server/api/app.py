@@ -36,8 +36,10 @@ def _install_camera(app: FastAPI, settings: ServerSettings) -> bool:
         return False
     from ocu_server.api.camera import CameraConfig
 
-    install_camera(app, enabled=settings.camera, host=settings.host,
-                   config=CameraConfig(first_port=settings.camera_port))
+    service = install_camera(app, enabled=settings.camera, host=settings.host,
+                             config=CameraConfig(first_port=settings.camera_port))
+    if service is not None:  # a deleted session's camera server stops at once (its memory)
+        app.state.manager.delete_hooks.append(service.close)
     return True
 
 

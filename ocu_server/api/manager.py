@@ -9,7 +9,9 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import time
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 from ocu_server.api.encode import arena_message
@@ -34,6 +36,10 @@ class SessionManager:
         self._created = 0
         self._lock = asyncio.Lock()
         self._background: set[asyncio.Task[Any]] = set()
+        self.last_collect_s = 0.0  # duration of the last DELETE's full collection (s)
+        # Called (in a worker thread) with the id of every deleted session, e.g. to stop the
+        # session's camera server at once: what holds per-session memory must let go of it.
+        self.delete_hooks: list[Callable[[str], None]] = []
 
     def get(self, session_id: str) -> Session | None:
         return self.sessions.get(session_id)
@@ -139,9 +145,20 @@ class SessionManager:
         if session is None:
             return False
         await session.stop()
+        for hook in self.delete_hooks:
+            try:
+                await asyncio.to_thread(hook, session_id)
+            except Exception:
+                log.exception("delete hook for session %s failed", session_id)
         # Frozen objects are never collected: let the collector see the old Trial's cycles
-        # again (the next create freezes the survivors).
+        # again and collect them now. Without the collection the next create would freeze
+        # that garbage for good (a deleted session's camera scene is ~10 MB of cycles: the
+        # memory never came back). One full collection per DELETE (tens of ms, measured by
+        # benchmarks/bench_session_memory.py) is the price.
         gc.unfreeze()
+        t0 = time.perf_counter()
+        gc.collect()
+        self.last_collect_s = time.perf_counter() - t0
         return True
 
     async def close_all(self) -> None:
