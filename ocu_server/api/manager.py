@@ -119,9 +119,6 @@ class SessionManager:
         self.sessions[sid] = session
         if sid == self.settings.default_session:
             session.fail_listeners.append(self._recreate_default)
-        # The arena and Trial are long-lived: move them out of the collector's generations
-        # so full collections stay short (they pause every session's tick loop).
-        gc.freeze()
         session.start()
         return session
 
@@ -150,16 +147,23 @@ class SessionManager:
                 await asyncio.to_thread(hook, session_id)
             except Exception:
                 log.exception("delete hook for session %s failed", session_id)
-        # Frozen objects are never collected: let the collector see the old Trial's cycles
-        # again and collect them now. Without the collection the next create would freeze
-        # that garbage for good (a deleted session's camera scene is ~10 MB of cycles: the
-        # memory never came back). One full collection per DELETE (tens of ms, measured by
-        # benchmarks/bench_session_memory.py) is the price.
-        gc.unfreeze()
+        # Collect the deleted session's garbage cycles now (its camera scene is ~10 MB of
+        # them). Only objects created after start-up are scanned (see freeze_baseline), so
+        # this stays short.
         t0 = time.perf_counter()
         gc.collect()
         self.last_collect_s = time.perf_counter() - t0
         return True
+
+    @staticmethod
+    def freeze_baseline() -> None:
+        """Move everything alive now (modules, the app: objects that live as long as the
+        process) out of the collector's generations, so full collections, which pause every
+        session's tick loop, only scan what sessions add. Called once at start-up; sessions
+        are never frozen (a frozen object is never collected: a deleted session's garbage
+        cycles used to be frozen by the next create and never freed)."""
+        gc.collect()
+        gc.freeze()
 
     async def close_all(self) -> None:
         for task in list(self._background):
