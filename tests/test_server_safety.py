@@ -46,6 +46,22 @@ def fast() -> Iterator[LiveServer]:
         server.stop()
 
 
+@pytest.fixture(scope="module")
+def exp(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """An experiment server with its own database."""
+    db = tmp_path_factory.mktemp("safety") / "study.sqlite3"
+    server = LiveServer(test_settings(db=db, experimenter_token="safety-token-0123",
+                                      default_session=None, camera=False))
+    server.start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+EXP_AUTH = {"Authorization": "Bearer safety-token-0123"}
+
+
 def _code(code: str) -> Any:
     return lambda m: isinstance(m, ErrorMessage) and m.code == code
 
@@ -426,13 +442,12 @@ def test_security_headers(live_server: LiveServer) -> None:
 
 # ------------------------------------------------------------------ 10: arena paths
 def test_experimenter_study_arena_must_be_a_name_or_under_the_arena_roots(
-        live_server: LiveServer) -> None:
+        exp: LiveServer) -> None:
     from ocu_server.arena.loader import shipped_arenas_dir
 
-    token = live_server.app.state.experiment.token
-    auth = {"Authorization": f"Bearer {token}"}
+    auth = EXP_AUTH
     base = {"name": "arena-paths", "conditions": [{"name": "mi", "mode": "mi"}]}
-    with live_server.http() as h:
+    with exp.http() as h:
         for bad in ("/etc/passwd", "../../../etc/passwd", str(shipped_arenas_dir() / ".."
                                                              / "pyproject.toml")):
             for where in ("study", "condition", "training"):
@@ -511,6 +526,39 @@ def test_session_and_trial_construction_run_off_the_event_loop(live_server: Live
         trial_module.Trial.__init__ = real_init  # type: ignore[method-assign]
     assert threads and "ocu-test-server" not in threads
     live_server.delete_session(sid)
+
+
+def test_study_trial_is_built_off_the_event_loop(exp: LiveServer) -> None:
+    """Starting a study trial (arena load, Trial construction) used to run on the loop and
+    stall every other session's stream 0.2-0.5 s."""
+    from ocu_server.trial import trial as trial_module
+
+    study = {"name": "offloop", "arena": "training", "localisation": "truth",
+             "conditions": [{"name": "HI", "mode": "hi", "switcher": "none"}],
+             "training": None}
+    threads: list[str] = []
+    real_init = trial_module.Trial.__init__
+
+    def spy(self: Any, *a: Any, **k: Any) -> None:
+        threads.append(threading.current_thread().name)
+        real_init(self, *a, **k)
+
+    with exp.http() as h:
+        assert h.post("/api/experiment/studies", json=study, headers=EXP_AUTH).status_code \
+            == 201
+        assert h.post("/api/experiment/studies/offloop/participants", json={"code": "P01"},
+                      headers=EXP_AUTH).status_code == 201
+        trial_module.Trial.__init__ = spy  # type: ignore[method-assign]
+        try:
+            r = h.post("/api/experiment/studies/offloop/participants/P01/start",
+                       headers=EXP_AUTH)
+        finally:
+            trial_module.Trial.__init__ = real_init  # type: ignore[method-assign]
+        assert r.status_code == 201, r.text
+        assert threads and "ocu-test-server" not in threads, threads
+        tid = r.json()["trial"]["id"]
+        assert h.post(f"/api/experiment/trials/{tid}/abort", headers=EXP_AUTH).status_code \
+            == 200
 
 
 # ------------------------------------------------------------------ 14: memory

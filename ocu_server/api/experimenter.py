@@ -9,9 +9,9 @@ A started trial runs as a live session (``SessionManager.adopt``) whose tick lis
 trial's :class:`~ocu_server.experiment.recorder.TrialRecorder`; when the Trial ends the trial is
 completed in the store and the session's clients get the TLX prompt (docs/protocol.md).
 Requests and tick listeners run on the server's event loop, between ticks, on one SQLite
-connection. The metrics (read-only, slow) run in a worker thread on their own connection to
-the same database file, so they never block the loop. A trial's start still prepares the trial
-on the loop: it writes the store, whose one connection must not be used from two threads.
+connection. The slow parts never block the loop: a trial's start builds its arena and Trial in
+a worker thread (the store is read before and written after, on the loop), and the metrics
+(read-only) run in a worker thread on their own connection to the same database file.
 
 Errors: a :class:`StudyError` is answered as JSON ``{"code", "message"}`` with 404 (unknown
 study/participant/trial), 422 (malformed input: bad code, bad TLX, bad study) or 409 (refused
@@ -47,7 +47,12 @@ from ocu_server.experiment.service import (
     TrialOut,
     Trigger,
 )
-from ocu_server.experiment.session import PreparedTrial
+from ocu_server.experiment.session import (
+    PreparedTrial,
+    build_trial,
+    plan_trial,
+    start_built_trial,
+)
 from ocu_server.experiment.store import Store
 from ocu_server.experiment.study import parse_study
 from ocu_server.trial.types import Event, TrialState
@@ -85,7 +90,6 @@ class LiveTrial:
     prompts_sent: bool = False
     tlx: dict[str, Any] | None = None  # the TLX prompt, until the TLX is stored
     tlx_sent_to: set[str] = field(default_factory=set)  # client ids
-    own_store: Store | None = None  # the connection the trial was prepared on (closed at end)
 
     @property
     def trial_id(self) -> int:
@@ -320,10 +324,11 @@ async def start_trial(request: Request, study: str, code: str,
             await manager.delete(lt.session.id)
     req = StartTrial(participant=code, trial_id=b.trial_id, force=b.force)
     override = {"sim_rate_hz": settings.sim_rate_hz}
-    # Preparing a trial (arena load, Trial construction) writes the store on its one
-    # connection, so it stays on the loop (see the module docstring; issue 10 item 6).
-    own: Store | None = None
-    run = st.service.start(study, req, config_override=override)
+    # Store reads and writes on the loop (one connection); the slow part (arena load, Trial
+    # construction: 0.2-0.5 s) in a worker thread, so no other session's stream stalls.
+    plan = plan_trial(st.store, st.service.trial_to_start(study, req), config_override=override)
+    built = await asyncio.to_thread(build_trial, plan)
+    run = start_built_trial(st.store, plan, built, simulated=req.simulated, force=req.force)
     tid = run.record.id
     cfg = run.trial.config
     try:
@@ -333,11 +338,9 @@ async def start_trial(request: Request, study: str, code: str,
                                       session_id=f"trial-{tid}")
     except (SessionLimitError, ValueError) as exc:
         st.service.abort(run, AbortTrial(reason=f"could not start the session: {exc}"))
-        if own is not None:
-            own.close()
         raise HTTPException(429 if isinstance(exc, SessionLimitError) else 409,
                             str(exc)) from None
-    lt = LiveTrial(run=run, session=session, study=study, own_store=own)
+    lt = LiveTrial(run=run, session=session, study=study)
     lt.initial_prompts = [e.data for e in run.trial.events if e.type == "task_prompt"] \
         if run.is_baseline else []
     st.live[tid] = lt
@@ -389,9 +392,6 @@ def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
             st.service.abort(lt.run, AbortTrial(reason="the live session was closed"))
         except StudyError as exc:
             log.warning("trial %s: %s", lt.trial_id, exc)
-    if lt.own_store is not None:
-        lt.own_store.close()
-        lt.own_store = None
 
 
 # -------------------------------------------------------------------------- live trials

@@ -156,6 +156,11 @@ class ExperimentService:
     # -- live trial -----------------------------------------------------------------------
     def start(self, study: str, req: StartTrial, **prepare_kwargs: Any) -> PreparedTrial:
         """Prepare + start (the server then steps ``run.trial`` and feeds ``run.recorder``)."""
+        return prepare_trial(self.store, self.trial_to_start(study, req),
+                             simulated=req.simulated, force=req.force, **prepare_kwargs)
+
+    def trial_to_start(self, study: str, req: StartTrial) -> int:
+        """The id of the trial ``req`` starts (the participant's next one by default)."""
         if req.trial_id is None:
             nxt = self.store.next_trial(study, req.participant)
             if nxt is None:
@@ -168,8 +173,7 @@ class ExperimentService:
             if tr.participant != req.participant:
                 raise StudyError("unknown_trial", f"trial {trial_id} is not "
                                  f"{req.participant!r}'s")
-        return prepare_trial(self.store, trial_id, simulated=req.simulated, force=req.force,
-                             **prepare_kwargs)
+        return trial_id
 
     def complete(self, run: PreparedTrial) -> TrialOut:
         return TrialOut.of(run.recorder.finish("completed", run.end_reason))

@@ -33,8 +33,8 @@ from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.trial import Trial
 from ocu_server.trial.types import Event
 
-__all__ = ["PreparedTrial", "drain_pending", "prepare_trial", "run_headless", "trial_config_for",
-           "trial_seed"]
+__all__ = ["PreparedTrial", "TrialPlan", "build_trial", "drain_pending", "plan_trial",
+           "prepare_trial", "run_headless", "start_built_trial", "trial_config_for", "trial_seed"]
 
 
 def trial_seed(study: StudyDefinition, participant_index: int, order_index: int,
@@ -81,6 +81,63 @@ class PreparedTrial:
         return self.trial.ended
 
 
+@dataclass(frozen=True)
+class TrialPlan:
+    """What :func:`plan_trial` read from the store to build one trial (no store needed after)."""
+
+    record: TrialRecord
+    study: StudyDefinition
+    seed: int
+    config: TrialConfig
+
+
+def plan_trial(store: Store, trial_id: int, *, seed: int | None = None,
+               config_override: dict[str, Any] | None = None) -> TrialPlan:
+    """Read (never write) what starting planned trial ``trial_id`` needs; StudyError when it
+    is not planned."""
+    tr = store.get_trial(trial_id)
+    study = store.get_study_by_id(tr.study_id).definition
+    p = next(x for x in store.list_participants(study.name) if x.id == tr.participant_id)
+    if tr.status != "planned":
+        raise StudyError("bad_status", f"trial {trial_id} is {tr.status}, not planned")
+    s = trial_seed(study, p.index, tr.order_index, tr.attempt) if seed is None else int(seed)
+    config = trial_config_for(study, tr)
+    if config_override:
+        config = config.model_copy(update=config_override)
+    return TrialPlan(tr, study, s, config)
+
+
+def build_trial(plan: TrialPlan, *, randomise: bool = True) -> Trial:
+    """Load the plan's arena (victims/hazards placed at random from the seed) and build its
+    Trial with its task content. Touches no store: the server runs it in a worker thread."""
+    try:
+        arena: Arena = load_arena(plan.record.arena)
+    except ArenaError as exc:
+        raise StudyError("bad_study", f"trial {plan.record.id}: {exc}") from exc
+    if randomise:
+        rng = np.random.default_rng(np.random.SeedSequence(plan.seed, spawn_key=(0x91AC,)))
+        arena = randomise_placements(arena, rng)
+    trial = Trial(arena, plan.config, seed=plan.seed)
+    attach_task_content(trial)
+    return trial
+
+
+def start_built_trial(store: Store, plan: TrialPlan, trial: Trial, *, simulated: bool,
+                      force: bool = False,
+                      recorder_kwargs: dict[str, Any] | None = None) -> PreparedTrial:
+    """Mark the built trial running in the store and attach its recorder (StudyError, nothing
+    written, when it may not start now)."""
+    record = store.start_trial(plan.record.id, seed=plan.seed,
+                               config=plan.config.model_dump(mode="json"), simulated=simulated,
+                               placements=placements_of(trial.arena), force=force)
+    recorder = TrialRecorder(store, plan.record.id, **(recorder_kwargs or {}))
+    if record.kind == "baseline":
+        baseline = plan.study.baseline
+        trial.trigger_task(baseline.task if baseline is not None else "mental_rotation")
+    recorder.add_events(drain_pending(trial))
+    return PreparedTrial(record, plan.study, trial, recorder)
+
+
 def prepare_trial(store: Store, trial_id: int, *, simulated: bool, seed: int | None = None,
                   force: bool = False, randomise: bool = True,
                   config_override: dict[str, Any] | None = None,
@@ -88,34 +145,12 @@ def prepare_trial(store: Store, trial_id: int, *, simulated: bool, seed: int | N
     """Start planned trial ``trial_id``: load its arena (victims/hazards placed at random from
     the seed), build its TrialConfig and Trial (task content seeded by the trial), mark it
     running in the store and return it with a TrialRecorder. Raises StudyError (nothing
-    written) when the trial may not start now."""
-    tr = store.get_trial(trial_id)
-    study = store.get_study_by_id(tr.study_id).definition
-    p = next(x for x in store.list_participants(study.name) if x.id == tr.participant_id)
-    if tr.status != "planned":
-        raise StudyError("bad_status", f"trial {trial_id} is {tr.status}, not planned")
-    s = trial_seed(study, p.index, tr.order_index, tr.attempt) if seed is None else int(seed)
-    try:
-        arena: Arena = load_arena(tr.arena)
-    except ArenaError as exc:
-        raise StudyError("bad_study", f"trial {trial_id}: {exc}") from exc
-    if randomise:
-        rng = np.random.default_rng(np.random.SeedSequence(s, spawn_key=(0x91AC,)))
-        arena = randomise_placements(arena, rng)
-    config = trial_config_for(study, tr)
-    if config_override:
-        config = config.model_copy(update=config_override)
-    trial = Trial(arena, config, seed=s)
-    attach_task_content(trial)
-    record = store.start_trial(trial_id, seed=s, config=config.model_dump(mode="json"),
-                               simulated=simulated, placements=placements_of(arena),
-                               force=force)
-    recorder = TrialRecorder(store, trial_id, **(recorder_kwargs or {}))
-    if record.kind == "baseline":
-        baseline = study.baseline
-        trial.trigger_task(baseline.task if baseline is not None else "mental_rotation")
-    recorder.add_events(drain_pending(trial))
-    return PreparedTrial(record, study, trial, recorder)
+    written) when the trial may not start now. (:func:`plan_trial`, :func:`build_trial` and
+    :func:`start_built_trial` in one call.)"""
+    plan = plan_trial(store, trial_id, seed=seed, config_override=config_override)
+    trial = build_trial(plan, randomise=randomise)
+    return start_built_trial(store, plan, trial, simulated=simulated, force=force,
+                             recorder_kwargs=recorder_kwargs)
 
 
 def drain_pending(trial: Trial) -> list[Event]:
