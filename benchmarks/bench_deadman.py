@@ -4,7 +4,8 @@
 
 Starts ``python -m ocu_server.api.serve`` as a subprocess on a free loopback port. Each trial:
 the driver sends ``teleop`` (rotate in place) at 20 Hz for 1 s, then stops; we time until a
-received state has ``cmd == 0``. Target: <= 0.7 s (p100) idle and overloaded.
+received state has ``cmd == 0``. The autonomy sessions get a far goal and no client (so this
+process measures rather than competes). Target: <= 0.7 s (max) idle and overloaded.
 
 Usage: ``python benchmarks/bench_deadman.py [--trials 5] [--quick]``.
 """
@@ -50,17 +51,16 @@ async def _one(c: OcuClient) -> float:
             return time.perf_counter() - t_last
 
 
-async def _busy(url: str, sid: str, stop: asyncio.Event) -> None:
-    """An autonomy session driving along its route (goal after goal)."""
-    async with await OcuClient.connect(url, sid) as c:
+async def _busy(url: str, sid: str) -> None:
+    """Give an autonomy session a far goal (the route's last waypoint) and leave: it keeps
+    planning and driving (CPU on the server) with no client of ours to slow this process."""
+    async with await OcuClient.connect(url, sid, role="observer") as c:
+        await c.take_over()
         arena = c.hello.arena
-        idx = -1
-        while not stop.is_set():
-            s = await c.next_state(10.0)
-            if s.goal_status != "active" or s.route_index != idx:
-                idx = s.route_index
-                wp = arena.waypoints[arena.route[min(idx, len(arena.route) - 1)]]
-                await c.goal(wp.x, wp.y, wp.theta)
+        wp = arena.waypoints[arena.route[-1]]
+        await c.goal(wp.x, wp.y, wp.theta)
+        await c.next_state()
+        await c.next_state()
 
 
 async def bench(url: str, trials: int, overload: int) -> list[float]:
@@ -68,18 +68,13 @@ async def bench(url: str, trials: int, overload: int) -> list[float]:
         sid = h.post("/api/sessions", json={"mode": "teleop", "seed": 1}).json()["id"]
         busy = [h.post("/api/sessions", json={"mode": "autonomy", "seed": i}).json()["id"]
                 for i in range(overload)]
-    stop = asyncio.Event()
-    tasks = [asyncio.create_task(_busy(url, b, stop)) for b in busy]
-    await asyncio.sleep(2.0 if overload else 0.5)
+    await asyncio.gather(*(_busy(url, b) for b in busy))
+    await asyncio.sleep(1.0 if overload else 0.5)
     out: list[float] = []
     async with await OcuClient.connect(url, sid) as c:
         for _ in range(trials):
             out.append(await _one(c))
             await asyncio.sleep(0.3)
-    stop.set()
-    for t in tasks:
-        t.cancel()
-    await asyncio.gather(*tasks, return_exceptions=True)
     with httpx.Client(base_url=url, timeout=60.0) as h:
         for s in [sid, *busy]:
             h.delete(f"/api/sessions/{s}")
