@@ -4,8 +4,8 @@
 
 Starts ``python -m ocu_server.api.serve`` as a subprocess on a free loopback port. Each trial:
 the driver sends ``teleop`` (rotate in place) at 20 Hz for 1 s, then stops; we time until a
-received state has ``cmd == 0``. The autonomy sessions get a far goal and no client (so this
-process measures rather than competes). Target: <= 0.7 s (max) idle and overloaded.
+received state has ``cmd == 0``. The autonomy sessions get a far goal and an observer each, in
+a separate load process. Target: <= 0.7 s (max) idle and overloaded.
 
 Usage: ``python benchmarks/bench_deadman.py [--trials 5] [--quick]``.
 """
@@ -63,18 +63,36 @@ async def _busy(url: str, sid: str) -> None:
         await c.next_state()
 
 
+async def _watch(url: str, sids: list[str]) -> None:
+    """The load process: one observer per busy session, reading every frame (as OCU pages
+    would: the server encodes and sends for each)."""
+    async def one(sid: str) -> None:
+        async with await OcuClient.connect(url, sid, role="observer") as c:
+            while True:
+                await c.next_message(30.0)
+
+    await asyncio.gather(*(one(s) for s in sids), return_exceptions=True)
+
+
 async def bench(url: str, trials: int, overload: int) -> list[float]:
     with httpx.Client(base_url=url, timeout=60.0) as h:
         sid = h.post("/api/sessions", json={"mode": "teleop", "seed": 1}).json()["id"]
         busy = [h.post("/api/sessions", json={"mode": "autonomy", "seed": i}).json()["id"]
                 for i in range(overload)]
     await asyncio.gather(*(_busy(url, b) for b in busy))
-    await asyncio.sleep(1.0 if overload else 0.5)
+    watcher = None
+    if busy:  # observers of the busy sessions, in their own process
+        watcher = subprocess.Popen([sys.executable, __file__, "--load", url, ",".join(busy)],
+                                   env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    await asyncio.sleep(2.0 if overload else 0.5)
     out: list[float] = []
     async with await OcuClient.connect(url, sid) as c:
         for _ in range(trials):
             out.append(await _one(c))
             await asyncio.sleep(0.3)
+    if watcher is not None:
+        watcher.terminate()
+        watcher.wait(10)
     with httpx.Client(base_url=url, timeout=60.0) as h:
         for s in [sid, *busy]:
             h.delete(f"/api/sessions/{s}")
@@ -86,7 +104,11 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--overload", type=int, default=8, help="autonomy sessions (default 8)")
     ap.add_argument("--quick", action="store_true", help="3 trials")
+    ap.add_argument("--load", nargs=2, metavar=("URL", "SIDS"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.load:
+        asyncio.run(_watch(args.load[0], args.load[1].split(",")))
+        return
     trials = 3 if args.quick else args.trials
     port = _free_port()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
