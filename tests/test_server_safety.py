@@ -583,3 +583,25 @@ def test_deleted_sessions_are_freed(live_server: LiveServer) -> None:
     assert alive == []
     assert live_server.app.state.camera.clients(sid) == 0
     live_server.delete_session(keep)
+
+
+def test_serve_options_for_hosts_and_operator_token(monkeypatch: pytest.MonkeyPatch) -> None:
+    import argparse
+
+    from ocu_server.api.guard import host_allowed
+    from ocu_server.api.serve import _experiment_args, add_serve_arguments
+    from ocu_server.api.settings import ServerSettings
+
+    p = argparse.ArgumentParser()
+    add_serve_arguments(p)
+    args = p.parse_args(["--allowed-host", "a.example", "--allowed-host", "b.example",
+                         "--operator-token"])
+    assert _experiment_args(args) == {"allowed_hosts": ["a.example", "b.example"],
+                                      "operator_token": "auto"}
+    monkeypatch.setenv("OCU_SIM_ALLOWED_HOSTS", "ocu.lab, ocu")
+    s = ServerSettings(host="0.0.0.0")
+    assert s.allowed_hosts == ["ocu.lab", "ocu"]
+    assert host_allowed("ocu.lab:8000", s) and host_allowed("[::1]:8000", s)
+    assert host_allowed("10.0.0.5", s) and not host_allowed("rebind.evil.example", s)
+    loop = ServerSettings()
+    assert not host_allowed("10.0.0.5:8000", loop) and host_allowed("localhost:8000", loop)

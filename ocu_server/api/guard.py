@@ -43,7 +43,7 @@ CLOSE_UNAUTHORIZED = 4401
 # of this host, or the OCU page itself (the console's watch view).
 CSP = ("default-src 'self'; script-src 'self' 'unsafe-inline'; style-src 'self' "
        "'unsafe-inline'; img-src 'self' data: blob:; font-src 'self' data:; "
-       "connect-src 'self' ws: wss:; frame-src 'self' http: https:; worker-src 'self' blob:; "
+       "connect-src 'self'; frame-src 'self' http: https:; worker-src 'self' blob:; "
        "object-src 'none'; base-uri 'self'; form-action 'self'; frame-ancestors 'self'")
 SECURITY_HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"SAMEORIGIN"),
                     (b"content-security-policy", CSP.encode()),
