@@ -1,5 +1,6 @@
 """The OCU page and the experimenter console under the server's real Content-Security-Policy
-(issue 10 item 13), and the page's protocol-version check (item 12), in headless Chromium.
+(issue 10 item 13), the page's protocol-version check (item 12) and an observer's STOP
+(item 4), in headless Chromium.
 
 The other browser tests bypass the CSP (Playwright's ``wait_for_function`` evaluates strings,
 which the CSP forbids); here nothing is bypassed: the page must join, draw its map (data:/blob:
@@ -9,13 +10,17 @@ CSP violation. Waiting is done by polling ``page.evaluate`` (a DevTools call, no
 
 from __future__ import annotations
 
+import asyncio
 import json
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
 from browser_fixture import INIT_SCRIPT, VIEWPORT, require_module
-from server_fixture import LiveServer
+from server_fixture import LiveServer, run
+
+from ocu_server.client import OcuClient
 
 CSP_SPY = """
 window.__csp = [];
@@ -115,6 +120,42 @@ def test_browser_page_refuses_another_major_protocol_version(browser: Any,
         text = page.locator(".toast", has_text="Incompatible server").first.text_content()
         assert text is not None and "protocol 2" in text and "protocol 1" in text
         assert page.evaluate("window.__ocu.hello") is None
+    finally:
+        page.context.close()
+        ocu_server.delete_session(sid)
+
+
+def test_browser_observer_presses_stop_and_is_told_the_driver_left(
+        browser: Any, ocu_server: LiveServer) -> None:
+    """Issue 10 item 4 on the page: an observer's STOP button stops the robot (and latches);
+    when the driver leaves, the observer is told so it can take over."""
+    errors: list[str] = []
+    sid = ocu_server.create_session(arena="training", mode="hi")
+    page = _page(browser, errors)
+    page.route("**/api/sessions/*/camera", lambda r: r.fulfill(
+        status=200, content_type="application/json", body='{"enabled": false}'))
+
+    async def driver() -> None:
+        async with await OcuClient.connect(ocu_server.url, sid) as c:
+            await c.loa("teleoperation")
+            await c.wait_for(lambda m: getattr(m, "type", "") == "loa_changed", 5.0)
+            while ocu_server.app.state.manager.get(sid).trial.loa.value != "stop":
+                await asyncio.sleep(0.05)
+
+    try:
+        page.goto(f"{ocu_server.url}/?session={sid}")
+        _poll(page, f"document.getElementById('start-session').value === {sid!r}")
+        page.check("#start-observer")
+        page.click("#join-btn")
+        _poll(page, "window.__ocu.hello !== null && window.__ocu.role === 'observer'", 30.0)
+        th = threading.Thread(target=lambda: run(driver(), timeout=60.0))
+        th.start()
+        _poll(page, "window.__ocu.state && window.__ocu.state.loa === 'teleoperation'", 20.0)
+        page.click("#btn-stop")
+        th.join(60.0)
+        assert ocu_server.app.state.manager.get(sid).trial.mux.stop_latched
+        page.locator(".toast", has_text="The driver left").first.wait_for(timeout=10000)
+        assert errors == [], errors
     finally:
         page.context.close()
         ocu_server.delete_session(sid)
