@@ -11,11 +11,11 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
-from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ocu_server import __version__
 from ocu_server.api import rest, ws
 from ocu_server.api.experimenter import install_experimenter
+from ocu_server.api.guard import Guard
 from ocu_server.api.manager import SessionManager
 from ocu_server.api.settings import ServerSettings
 
@@ -36,9 +36,11 @@ def _install_camera(app: FastAPI, settings: ServerSettings) -> bool:
         return False
     from ocu_server.api.camera import CameraConfig
 
-    install_camera(app, enabled=settings.camera, host=settings.host,
-                   config=CameraConfig(first_port=settings.camera_port,
-                                         max_servers=settings.camera_max_views))
+    service = install_camera(app, enabled=settings.camera, host=settings.host,
+                             config=CameraConfig(first_port=settings.camera_port,
+                                                   max_servers=settings.camera_max_views))
+    if service is not None:  # a deleted session's camera server stops at once (its memory)
+        app.state.manager.delete_hooks.append(service.close)
     return True
 
 
@@ -51,6 +53,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.started = time.monotonic()
         app.state.loop = asyncio.get_running_loop()  # for callers on other threads
+        app.state.manager.freeze_baseline()
         if settings.default_session:
             await app.state.manager.create(settings.arena, settings.mode, settings.switcher,
                                            settings.seed, session_id=settings.default_session)
@@ -79,11 +82,8 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.manager = SessionManager(settings)
     app.state.started = time.monotonic()
-    if settings.loopback:
-        # DNS-rebinding guard: a loopback server answers only to loopback host names.
-        app.add_middleware(TrustedHostMiddleware,
-                           allowed_hosts=["127.0.0.1", "localhost", "::1", "[::1]",
-                                          *settings.allowed_hosts])
+    # Host check (DNS-rebinding guard), body cap, operator token, security headers.
+    app.add_middleware(Guard, settings=settings)
     app.include_router(rest.router)
     install_experimenter(app, settings)
     app.include_router(ws.router)

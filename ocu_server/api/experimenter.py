@@ -8,8 +8,10 @@ trial's ``task_prompt`` of kind ``tlx`` (valid for that trial's TLX only).
 A started trial runs as a live session (``SessionManager.adopt``) whose tick listener feeds the
 trial's :class:`~ocu_server.experiment.recorder.TrialRecorder`; when the Trial ends the trial is
 completed in the store and the session's clients get the TLX prompt (docs/protocol.md).
-Everything here runs on the server's event loop, between ticks, so the Store (one SQLite
-connection) is never used concurrently.
+Requests and tick listeners run on the server's event loop, between ticks, on one SQLite
+connection. The slow parts never block the loop: a trial's start builds its arena and Trial in
+a worker thread (the store is read before and written after, on the loop), and the metrics
+(read-only) run in a worker thread on their own connection to the same database file.
 
 Errors: a :class:`StudyError` is answered as JSON ``{"code", "message"}`` with 404 (unknown
 study/participant/trial), 422 (malformed input: bad code, bad TLX, bad study) or 409 (refused
@@ -18,10 +20,11 @@ now: out of order, a trial already running, wrong status); nothing was written.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import secrets
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Request
 from fastapi.responses import JSONResponse
@@ -44,7 +47,12 @@ from ocu_server.experiment.service import (
     TrialOut,
     Trigger,
 )
-from ocu_server.experiment.session import PreparedTrial
+from ocu_server.experiment.session import (
+    PreparedTrial,
+    build_planned_trial,
+    plan_trial,
+    start_built_trial,
+)
 from ocu_server.experiment.store import Store
 from ocu_server.experiment.study import parse_study
 from ocu_server.trial.types import Event, TrialState
@@ -173,7 +181,12 @@ router = APIRouter(prefix="/api/experiment", tags=["experiment"])
 
 # -------------------------------------------------------------------------- bodies
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)  # no bool/str for a number
+
+
+class LoaBody(_Body):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    loa: Literal["stop", "teleoperation", "autonomy"]
 
 
 class StartBody(_Body):
@@ -211,9 +224,51 @@ async def list_studies(request: Request) -> list[StudySummary]:
             for s in st.store.list_studies()]
 
 
+def _arena_refs(body: dict[str, Any]) -> list[Any]:
+    """Every arena a study definition names (study, conditions, training)."""
+    refs: list[Any] = [body.get("arena")]
+    conditions = body.get("conditions")
+    if isinstance(conditions, list):
+        refs.extend(c.get("arena") for c in conditions if isinstance(c, dict))
+    training = body.get("training")
+    if isinstance(training, dict):
+        refs.append(training.get("arena"))
+    return [r for r in refs if r is not None]
+
+
+def arena_allowed(ref: str) -> bool:
+    """An arena a remote experimenter may name: a listed arena name, or a path that resolves
+    inside one of the arena folders (``$OCU_SIM_ARENAS``, the shipped ``arenas/``). Never an
+    arbitrary file of the server."""
+    from pathlib import Path
+
+    from ocu_server.arena import list_arenas
+    from ocu_server.arena.loader import arena_search_dirs
+
+    if ref in {a.name for a in list_arenas()}:
+        return True
+    try:
+        target = Path(ref).expanduser().resolve()
+    except (OSError, RuntimeError, ValueError):
+        return False
+    for root in arena_search_dirs():
+        try:
+            if target.is_relative_to(root.resolve()) and target != root.resolve():
+                return True
+        except OSError:
+            continue
+    return False
+
+
 @router.post("/studies", status_code=201, dependencies=[Auth])
 async def create_study(request: Request, body: dict[str, Any]) -> LiveStatusOut:
-    """Create a study from its definition (the YAML of ``ocu-sim study create`` as JSON)."""
+    """Create a study from its definition (the YAML of ``ocu-sim study create`` as JSON).
+
+    Arenas must be arena names (``GET /api/arenas``) or paths inside the arena folders (422)."""
+    for ref in _arena_refs(body):
+        if not isinstance(ref, str) or not arena_allowed(ref):
+            raise StudyError("bad_study", f"arena {str(ref)[:200]!r}: not a known arena name "
+                                          "or a path under the arena folders")
     st = _state(request)
     st.store.create_study(parse_study(body, source="request"))
     return _status(st, str(body["name"]))
@@ -267,9 +322,13 @@ async def start_trial(request: Request, study: str, code: str,
         if lt.finished and lt.study == study and lt.run.record.participant == code:
             del st.live[tid]
             await manager.delete(lt.session.id)
-    run = st.service.start(study, StartTrial(participant=code, trial_id=b.trial_id,
-                                             force=b.force),
-                           config_override={"sim_rate_hz": settings.sim_rate_hz})
+    req = StartTrial(participant=code, trial_id=b.trial_id, force=b.force)
+    override = {"sim_rate_hz": settings.sim_rate_hz}
+    # Store reads and writes on the loop (one connection); the slow part (arena load, Trial
+    # construction: 0.2-0.5 s) in a worker thread, so no other session's stream stalls.
+    plan = plan_trial(st.store, st.service.trial_to_start(study, req), config_override=override)
+    built = await asyncio.to_thread(build_planned_trial, plan)
+    run = start_built_trial(st.store, plan, built, simulated=req.simulated, force=req.force)
     tid = run.record.id
     cfg = run.trial.config
     try:
@@ -383,6 +442,22 @@ async def trigger(request: Request, trial_id: int, body: Trigger) -> dict[str, A
     return {"kind": body.kind, "prompt_id": None if prompt is None else prompt.get("id")}
 
 
+@router.post("/sessions/{session_id}/loa", dependencies=[Auth])
+async def session_loa(request: Request, session_id: str, body: LoaBody) -> dict[str, Any]:
+    """The experimenter sets a live session's LOA (any mode). A ``stop`` latches like the
+    operator's: it holds until a person (the operator or the experimenter) picks another LOA.
+    The change (``loa_changed``, initiator ``system``) or refusal goes out with the next tick."""
+    from ocu_server.switching import Initiator
+
+    manager: SessionManager = request.app.state.manager
+    session = manager.get(session_id)
+    if session is None or session.closed:
+        raise HTTPException(404, f"no live session {session_id!r}")
+    trial = session.trial
+    ok = trial.request_loa(trial.t, body.loa, Initiator.SYSTEM, person=True)
+    return {"session": session_id, "loa": trial.loa.value, "changed": ok}
+
+
 @router.get("/tlx-form", dependencies=[Auth])
 async def tlx_form(request: Request) -> dict[str, Any]:
     return _state(request).service.tlx_form()
@@ -414,7 +489,21 @@ async def metrics(request: Request, trial_id: int) -> dict[str, Any]:
 
     from ocu_server.experiment.store import to_json
 
-    out: dict[str, Any] = json.loads(to_json(_state(request).service.metrics(trial_id)))
+    st = _state(request)
+    if str(st.store.path) == ":memory:":
+        result = st.service.metrics(trial_id)
+    else:
+        path = st.store.path
+
+        def compute() -> Any:  # off the loop, on its own connection
+            store = Store(path, recover=False, check_same_thread=False)
+            try:
+                return ExperimentService(store).metrics(trial_id)
+            finally:
+                store.close()
+
+        result = await asyncio.to_thread(compute)
+    out: dict[str, Any] = json.loads(to_json(result))
     return out
 
 

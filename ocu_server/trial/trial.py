@@ -156,7 +156,7 @@ class Trial:
                 self.intent = IntentEstimator(goals, self.expert.static_costmap, cfg.intent)
         self._intent_every = round(cfg.sim_rate_hz / cfg.intent.rate_hz)
         initial = Loa(cfg.initial_loa) if cfg.initial_loa is not None else None
-        self.mux = LoaMux(cfg.mode, initial)
+        self.mux = LoaMux(cfg.mode, initial, stop_latch=cfg.stop_latch)
         self.avoider = Vfh(cfg.shared.vfh)
         self._avoid_w = 0.0  # the VFH+ turn rate (rad/s) of the latest update
         self.tasks = TaskManager()
@@ -182,6 +182,7 @@ class Trial:
         self._noise_active = False
         self._fresh_scan = False  # a scan arrived that the localiser has not used yet
         self._ended = False       # the time limit was reached
+        self._hold: str | None = None  # a safety hold (the server's loop watchdog): cmd zero
 
         # Ticks per sub-rate (validated to be whole by TrialConfig).
         self._nav_every = round(cfg.sim_rate_hz / cfg.nav_rate_hz)
@@ -254,11 +255,15 @@ class Trial:
             self._run_switcher(t)
 
         # Zero on the tick of an LOA change: stale commands never leak into the next LOA.
+        # Autonomy drives only towards an active goal: zero on every terminal goal status.
+        autonomy_cmd = self._autonomy_cmd if self._goal_status == "active" else ZERO_TWIST
         shared = None
         if self.mux.loa is Loa.SHARED:
             tc = self._teleop_cmd
             shared = Twist2D(*blend(tc.v, tc.w, self._avoid_w, self.config.shared.alpha))
-        cmd = self.mux.select(self._teleop_cmd, self._autonomy_cmd, shared)
+        cmd = self.mux.select(self._teleop_cmd, autonomy_cmd, shared)
+        if self._hold is not None:
+            cmd = ZERO_TWIST
         self._cmd = cmd
 
         before = state.pose
@@ -357,8 +362,10 @@ class Trial:
                 self._emit(t, "deadman", reason=f"no teleop command for {limit:.2f} s")
 
     # -- operator-level actions (also used by the server / experimenter) ----------------------
-    def request_loa(self, t: float, loa: str, initiator: Initiator) -> bool:
-        """Ask for an LOA change; emits ``loa_changed`` or ``loa_refused``."""
+    def request_loa(self, t: float, loa: str, initiator: Initiator,
+                    person: bool | None = None) -> bool:
+        """Ask for an LOA change; emits ``loa_changed`` or ``loa_refused``. ``person``: the
+        request is a person's (default: the operator's are; see ``LoaMux.request``)."""
         try:
             target = Loa(loa)
         except ValueError:
@@ -366,13 +373,16 @@ class Trial:
                        reason=f"unknown LOA {loa!r}")
             return False
         sw = self.switcher
+        # (While a person's STOP latches, leaving it is a person's direct choice: never an
+        # offer to a negotiating switcher, which is frozen meanwhile.)
         if (sw is not None and initiator is Initiator.OPERATOR and target is not Loa.STOP
-                and self.mux.policy.switcher_enabled and target in self.mux.policy.operator_loas
+                and not self.mux.stop_latched and self.mux.policy.switcher_enabled
+                and target in self.mux.policy.operator_loas
                 and sw.operator_request(target, t)):
             # A negotiating switcher took the request as an offer (NEMICS).
             self._switcher_events(t)
             return True
-        outcome = self.mux.request(target, initiator, t)
+        outcome = self.mux.request(target, initiator, t, person=person)
         if sw is not None and target is Loa.STOP and initiator is Initiator.OPERATOR:
             # STOP is always immediate and cancels any negotiation in progress.
             sw.on_operator_stop(t)
@@ -453,6 +463,31 @@ class Trial:
         self._expert_cmd = None
         self._set_goal_status(t, "cancelled", "cancelled by the operator")
 
+    @property
+    def teleop_held(self) -> bool:
+        """True while a non-zero teleop command is held (the deadman has not expired it)."""
+        return self._teleop_cmd != ZERO_TWIST
+
+    def expire_teleop(self, reason: str) -> None:
+        """Zero the held teleop command now (the server's wall-clock deadman); emits
+        ``deadman`` (``clock: wall``) when it was driving the robot."""
+        if self._teleop_cmd == ZERO_TWIST:
+            return
+        self._teleop_cmd = ZERO_TWIST
+        self._deadman_fired = True
+        if self.mux.loa == Loa.TELEOPERATION:
+            self._emit(self.clock.t, "deadman", reason=reason, clock="wall")
+
+    def set_hold(self, reason: str | None) -> None:
+        """Hold the robot (command zero, LOA unchanged) while ``reason`` is set, e.g. while
+        the server's loop falls behind wall-clock time; None releases. Emits ``watchdog``."""
+        if (reason is None) == (self._hold is None):
+            self._hold = reason
+            return
+        self._hold = reason
+        self._emit(self.clock.t, "watchdog", active=reason is not None,
+                   reason=reason or "caught up")
+
     def trigger_task(self, kind: str = "mental_rotation") -> None:
         """Start a secondary task by hand (experimenter)."""
         if self.tasks.current is None:
@@ -519,7 +554,9 @@ class Trial:
 
     def _navigate(self, t: float, state: RobotState) -> None:
         if self._goal is None or self._goal_status != "active":
+            # No active goal (none yet, or succeeded / aborted / cancelled): autonomy is zero.
             self._expert_cmd = None
+            self._autonomy_cmd = ZERO_TWIST
             return
         # The expert: perfect static map, true pose, true velocity, no laser, no recovery.
         self._expert_cmd = self.expert.update(t, state.pose, state.v, state.w, None)
@@ -540,17 +577,22 @@ class Trial:
         else:
             self._autonomy_cmd = ZERO_TWIST
         if self.expert.status == "succeeded":
-            # Reached under teleoperation: the expert's goal tolerance decides.
+            # Reached (under either LOA): the expert's goal tolerance decides. The robot's
+            # own command is zeroed on this tick: it must not coast on after the goal.
             self.autonomy.cancel()
             self._expert_cmd = None
+            self._autonomy_cmd = ZERO_TWIST
             self._set_goal_status(t, "succeeded", "goal reached")
         elif self.expert.status == "aborted":
             self._expert_cmd = None
+            self._autonomy_cmd = ZERO_TWIST
             self.autonomy.cancel()
             self._set_goal_status(t, "aborted", self.expert.status_reason)
 
     def _run_switcher(self, t: float) -> None:
         assert self.switcher is not None
+        if self.mux.stop_latched:
+            return  # a person's STOP holds: the switcher is frozen until a person moves on
         expert_v = self._expert_cmd.v if self._expert_cmd is not None else 0.0
         cmd_v = self._cmd.v
         inp = SwitcherInput(t, expert_v, cmd_v, self.goal_active, self.mux.loa,
