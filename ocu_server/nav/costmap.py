@@ -20,6 +20,7 @@ from scipy import ndimage
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D
 from ocu_server.grid import GridPlacement
+from ocu_server.nav import kernels
 
 FREE_SPACE = 0
 MAX_NON_OBSTACLE = 252
@@ -71,6 +72,10 @@ def cost_of_distance(distance: npt.ArrayLike, inscribed: float, inflation_radius
     return cost
 
 
+SQ_FAR = np.int32(2**31 - 1)
+"""Squared cell distance of a cell with no obstacle anywhere (its distance is ``inf``)."""
+
+
 def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
             inflation_radius: float = 0.55, cost_scaling_factor: float = 10.0,
             unknown: BoolArray | None = None) -> tuple[U8Array, F32Array]:
@@ -82,6 +87,18 @@ def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
     cell centre to the nearest obstacle *or unknown* cell centre (``inf`` if none) — what the
     local planner's footprint must keep clear of.
     """
+    cost, dist, _ = inflate_sq(obstacles, resolution, inscribed_radius, inflation_radius,
+                               cost_scaling_factor, unknown)
+    return cost, dist
+
+
+def inflate_sq(obstacles: BoolArray, resolution: float, inscribed_radius: float,
+               inflation_radius: float = 0.55, cost_scaling_factor: float = 10.0,
+               unknown: BoolArray | None = None) -> tuple[U8Array, F32Array,
+                                                          npt.NDArray[np.int32]]:
+    """:func:`inflate`, plus the squared distance in cells (int32) the distance was taken from:
+    ``distance == sqrt(float32(sq)) * float32(resolution)`` in float32 everywhere, and
+    ``sq == SQ_FAR`` where the distance is ``inf`` (what :class:`Costmap.sq_distance` holds)."""
     if obstacles.any():
         sq = _squared_cell_distance(obstacles)
         # float32 sqrt of an exact integer is the correctly rounded float64 one, rounded
@@ -89,9 +106,9 @@ def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
         # Cost by table look-up on the integer squared cell distance (the same float32
         # distances go through the formula, so the costs are identical, without the exp).
         lut = _cost_table(resolution, inscribed_radius, inflation_radius, cost_scaling_factor)
-        np.minimum(sq, lut.size - 1, out=sq)
-        cost = lut.take(sq)
+        cost = lut.take(np.minimum(sq, lut.size - 1))
     else:
+        sq = np.full(obstacles.shape, SQ_FAR, dtype=np.int32)
         dist = np.full(obstacles.shape, np.inf, dtype=np.float32)
         cost = cost_of_distance(dist, inscribed_radius, inflation_radius, cost_scaling_factor)
     if unknown is not None and unknown.any():
@@ -100,32 +117,17 @@ def inflate(obstacles: BoolArray, resolution: float, inscribed_radius: float,
             sq = _squared_cell_distance(obstacles | unknown)
             dist = np.sqrt(sq.astype(np.float32)) * np.float32(resolution)
         else:  # unknown only behind obstacles: nothing free is nearer to it than to them
-            dist[unknown] = 0.0  # ``dist`` is a fresh array
-    return cost, dist
+            dist[unknown] = 0.0  # ``dist`` and ``sq`` are fresh arrays
+            sq[unknown] = 0
+    return cost, dist, sq
 
 
 def _squared_cell_distance(obstacles: BoolArray) -> npt.NDArray[np.int32]:
-    """Squared Euclidean distance (cells^2) from each cell to the nearest ``obstacles`` cell
-    (at least one must exist), from scipy's feature transform: the same values as
-    ``distance_transform_edt`` squared, in integers and without its float64 passes."""
-    ft: npt.NDArray[np.int32] = ndimage.distance_transform_edt(
-        ~obstacles, return_distances=False, return_indices=True)
-    rows, cols = _cell_indices(obstacles.shape)
-    dy: npt.NDArray[np.int32] = ft[0] - rows
-    dx = ft[1] - cols
-    dy *= dy
-    dx *= dx
-    dy += dx
-    return dy
-
-
-@functools.lru_cache(maxsize=8)
-def _cell_indices(shape: tuple[int, ...]) -> tuple[npt.NDArray[np.int32], npt.NDArray[np.int32]]:
-    """Row and column index grids (int32, read-only) of a 2-D ``shape``."""
-    rows, cols = np.indices(shape, dtype=np.int32)
-    rows.setflags(write=False)
-    cols.setflags(write=False)
-    return rows, cols
+    """Squared Euclidean distance (cells^2, int32) from each cell to the nearest ``obstacles``
+    cell (at least one must exist): the same values as scipy's ``distance_transform_edt``
+    squared, exactly, from a compiled exact transform (:func:`kernels.squared_edt`, ~4x
+    faster than scipy's feature transform on the local window)."""
+    return kernels.squared_edt(np.ascontiguousarray(obstacles, dtype=np.bool_))
 
 
 @functools.lru_cache(maxsize=16)
@@ -193,6 +195,9 @@ class Costmap(GridPlacement):
     origin_y: float
     distance: F32Array | None = None
     """Distance (m) from each cell centre to the nearest lethal or unknown cell (inf if none)."""
+    sq_distance: npt.NDArray[np.int32] | None = None
+    """Squared distance (cells^2) that :attr:`distance` was computed from (``SQ_FAR`` where it is
+    inf), if it was: lets the local planner cost distances by table look-up. Optional."""
 
     def cost_at(self, x: npt.ArrayLike, y: npt.ArrayLike) -> U8Array:
         """Costs at world points (m); outside the grid = 255 (no information)."""
@@ -215,16 +220,21 @@ class Costmap(GridPlacement):
         iy0 = round((cy - self.origin_y) / self.resolution) - n // 2
         data = np.full((n, n), NO_INFORMATION, dtype=np.uint8)
         dist = np.full((n, n), np.inf, dtype=np.float32)
+        sq = np.full((n, n), SQ_FAR, dtype=np.int32) if self.sq_distance is not None else None
         sx0, sy0 = max(ix0, 0), max(iy0, 0)
         sx1, sy1 = min(ix0 + n, self.width), min(iy0 + n, self.height)
         if sx1 > sx0 and sy1 > sy0:
-            data[sy0 - iy0:sy1 - iy0, sx0 - ix0:sx1 - ix0] = self.data[sy0:sy1, sx0:sx1]
+            dst = (slice(sy0 - iy0, sy1 - iy0), slice(sx0 - ix0, sx1 - ix0))
+            data[dst] = self.data[sy0:sy1, sx0:sx1]
             if self.distance is not None:
-                dist[sy0 - iy0:sy1 - iy0, sx0 - ix0:sx1 - ix0] = self.distance[sy0:sy1, sx0:sx1]
+                dist[dst] = self.distance[sy0:sy1, sx0:sx1]
+            if sq is not None and self.sq_distance is not None:
+                sq[dst] = self.sq_distance[sy0:sy1, sx0:sx1]
         if self.distance is None:
             dist = _distance_from_cost(data, self.resolution)
+            sq = None
         return Costmap(data, self.resolution, self.origin_x + ix0 * self.resolution,
-                       self.origin_y + iy0 * self.resolution, dist)
+                       self.origin_y + iy0 * self.resolution, dist, sq)
 
 
 def _distance_from_cost(data: U8Array, resolution: float) -> F32Array:
@@ -286,9 +296,10 @@ class StaticCostmap(Costmap):
         if cfg.unknown_is_lethal:
             lethal |= unknown
             unknown[:] = False
-        cost, dist = inflate(lethal, cfg.resolution, cfg.inscribed_radius, cfg.inflation_radius,
-                             cfg.cost_scaling_factor, unknown)
-        return cls(cost, cfg.resolution, m.origin_x, m.origin_y, dist, cfg, lethal, unknown)
+        cost, dist, sq = inflate_sq(lethal, cfg.resolution, cfg.inscribed_radius,
+                                    cfg.inflation_radius, cfg.cost_scaling_factor, unknown)
+        return cls(cost, cfg.resolution, m.origin_x, m.origin_y, dist, sq, config=cfg,
+                   lethal_mask=lethal, unknown_mask=unknown)
 
 
 class LocalCostmap:
@@ -468,8 +479,8 @@ class LocalCostmap:
                 s_unk[win] = st.unknown_mask[sy0:sy1, sx0:sx1]
             lethal |= s_leth
             unknown = s_unk & ~lethal
-        cost, dist = inflate(lethal, res, self._r_ins, cfg.inflation_radius,
-                             cfg.cost_scaling_factor, unknown)
+        cost, dist, sq = inflate_sq(lethal, res, self._r_ins, cfg.inflation_radius,
+                                    cfg.cost_scaling_factor, unknown)
         self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
-                               self._gy + self._iy0 * res, dist)
+                               self._gy + self._iy0 * res, dist, sq)
         return self._costmap

@@ -48,6 +48,7 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.nav import kernels
 from ocu_server.nav.costmap import (
     INSCRIBED,
     LETHAL,
@@ -186,6 +187,9 @@ class DwaPlanner:
         self._fine_res = 0.0
         self._coarse_step = 0.1
         self._coarse = _outline(self.config.footprint, self._coarse_step)
+        self._tables_key: tuple[float, float, float, float] | None = None
+        self._tables_val: tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8], F32Array,
+                                F32Array, F32Array, F32Array] | None = None
         self.r_circ = _circ(self.config.footprint)
         self.r_ins = _ins(self.config.footprint)
         self.inflation_radius = 0.55
@@ -246,6 +250,9 @@ class DwaPlanner:
             vt = vs[row[sp]] * t[sp]
             xs[sp] = pose.x + vt * math.cos(pose.theta)
             ys[sp] = pose.y + vt * math.sin(pose.theta)
+        if cm.sq_distance is not None and cm.distance is not None:
+            return self._score_compiled(pose, vs, ws, n, kmax, counts, starts, xs, ys, cos_th,
+                                        sin_th, th, cm, path_cells, remaining)
         ix = np.floor((xs - cm.origin_x) / res).astype(np.intp)
         iy = np.floor((ys - cm.origin_y) / res).astype(np.intp)
         inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
@@ -314,6 +321,58 @@ class DwaPlanner:
         return _Rollouts(cost, xs[last], ys[last], th[last], pose, vs, ws, n, kmax,
                          cfg.sim_time)
 
+    def _score_compiled(self, pose: Pose2D, vs: F64Array, ws: F64Array, n: IntArray,
+                        kmax: int, counts: IntArray, starts: IntArray, xs: F64Array,
+                        ys: F64Array, cos_th: F64Array, sin_th: F64Array, th: F64Array,
+                        cm: Costmap, path_cells: IntArray, remaining: F64Array) -> _Rollouts:
+        """The rest of :meth:`_evaluate` (from the rollout points on) in one compiled loop,
+        for a costmap that carries its squared cell distances: the same values (the costs of
+        distances come from tables over the squared distances, built with the same formula on
+        the same float32 distances)."""
+        cfg = self.config
+        assert cm.sq_distance is not None and cm.distance is not None
+        res = cm.resolution
+        tables = self._tables(res)
+        half_diag = 0.5 * math.sqrt(2.0) * res
+        collided, occ_cost, lix, liy = kernels.rollout_costs(
+            xs, ys, cos_th, sin_th, starts, counts, cm.data, cm.distance, cm.sq_distance,
+            cm.origin_x, cm.origin_y, res, tables[0], tables[1], tables[2], tables[3],
+            tables[4], tables[5], self.r_circ + half_diag, 0.5 * self._coarse_step + half_diag,
+            kmax > 1)
+        pdist, gdist = self._distances(lix, liy, path_cells, remaining)
+        cost = cfg.pdist_scale * pdist + cfg.gdist_scale * gdist + cfg.occdist_scale * occ_cost
+        cost = np.where(collided, COLLISION, cost)
+        last = np.cumsum(counts) - 1
+        last[counts == 0] = 0
+        return _Rollouts(cost, xs[last], ys[last], th[last], pose, vs, ws, n, kmax,
+                         cfg.sim_time)
+
+    def _tables(self, res: float) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8],
+                                           F32Array, F32Array, F32Array, F32Array]:
+        """(centre cost, outline cost) per squared cell distance, and the coarse and fine
+        outline points in cell units (float32), for cells of ``res`` (m); cached."""
+        key = (res, self.r_ins, self.inflation_radius, self.cost_scaling_factor)
+        if self._tables_key != key or self._tables_val is None:
+            m = math.ceil((self.inflation_radius + self.r_ins) / res) + 3
+            sq = np.arange(m * m + 1, dtype=np.float32)
+            # exactly the distances the costmap holds: sqrt(float32(sq)) * float32(res)
+            d = (np.sqrt(sq) * np.float32(res)).astype(np.float64)
+            centre = cost_of_distance(d - self.r_ins, self.r_ins, self.inflation_radius,
+                                      self.cost_scaling_factor)
+            outline = cost_of_distance(d, self.r_ins, self.inflation_radius,
+                                       self.cost_scaling_factor)
+            # every larger squared distance (also SQ_FAR = inf) costs what the last entry does
+            assert centre[-1] == 0 and outline[-1] == 0
+            inv = 1.0 / res
+            fine = _outline(self.config.footprint, res)
+            f32 = np.float32
+            self._tables_val = (
+                centre, outline, (self._coarse[:, 0] * inv).astype(f32),
+                (self._coarse[:, 1] * inv).astype(f32), (fine[:, 0] * inv).astype(f32),
+                (fine[:, 1] * inv).astype(f32))
+            self._tables_key = key
+        return self._tables_val
+
     @staticmethod
     def _outline_flat(cm: Costmap, x: F64Array, y: F64Array, cs: F32Array, sn: F32Array,
                       outline: F64Array) -> tuple[IntArray, npt.NDArray[np.bool_] | None]:
@@ -376,29 +435,17 @@ class DwaPlanner:
         same values near the path without a search, and never measures through a wall.
         """
         # ``remaining`` strictly decreases along the path, so the smallest remaining length
-        # among the nearest path cells is that of the last one.
-        px = path_cells[:, 0].astype(np.int32)
-        py = path_cells[:, 1].astype(np.int32)
-        qx, qy = ex.astype(np.int32), ey.astype(np.int32)
-        keep: IntArray | None = None
-        if qx.size and px.size > 16:
-            # Drop path cells that cannot be nearest to any query cell: farther (Manhattan) from
-            # the queries' bounding box than some path cell is from its farthest corner. Every
-            # nearest cell (and so every tie) survives, so the result is unchanged.
-            x0, x1, y0, y1 = int(qx.min()), int(qx.max()), int(qy.min()), int(qy.max())
-            near = (np.maximum(np.maximum(x0 - px, px - x1), 0)
-                    + np.maximum(np.maximum(y0 - py, py - y1), 0))
-            far = np.maximum(np.abs(px - x0), np.abs(px - x1)) \
-                + np.maximum(np.abs(py - y0), np.abs(py - y1))
-            keep = np.flatnonzero(near <= far.min())
-            px, py = px[keep], py[keep]
-        md = np.abs(qx[:, None] - px[None, :])
-        md += np.abs(qy[:, None] - py[None, :])
-        j = (px.size - 1) - md[:, ::-1].argmin(axis=1)
-        pd = md[np.arange(md.shape[0]), j].astype(np.float64)
-        if keep is not None:
-            j = keep[j]
-        return pd, pd + remaining[j]
+        # among the nearest path cells is that of the last one. Path cells that cannot be
+        # nearest to any query cell are skipped (farther, Manhattan, from the queries' bounding
+        # box than some path cell is from its farthest corner): every nearest cell (and so
+        # every tie) survives, so the result is unchanged. Compiled: ~300 x 300 small integer
+        # operations per call, too many for numpy's per-call overhead to pay off.
+        pd, gd = kernels.path_distances(
+            np.ascontiguousarray(ex, dtype=np.intp), np.ascontiguousarray(ey, dtype=np.intp),
+            np.ascontiguousarray(path_cells[:, 0], dtype=np.intp),
+            np.ascontiguousarray(path_cells[:, 1], dtype=np.intp),
+            np.ascontiguousarray(remaining, dtype=np.float64))
+        return pd, gd
 
     # -- path handling ------------------------------------------------------------------
     def local_path(self, pose: Pose2D, path: F64Array) -> F64Array:

@@ -1,0 +1,257 @@
+"""Compiled (numba) inner loops of the navigation hot path.
+
+Only integer / comparison work and IEEE-exact float arithmetic (+, -, *, /, sqrt, floor) is done
+here, never a transcendental function (sin, cos, exp): numpy and LLVM's libm may round those
+differently, and a trial must reproduce bit-for-bit whichever computes it. Float32 expressions
+are written with float32 operands throughout, so each operation rounds to float32 as the numpy
+code it replaces did. No ``fastmath`` (it would allow re-association and FMA contraction).
+
+Compiled functions are cached on disk (``cache=True``, in ``__pycache__`` or
+``NUMBA_CACHE_DIR``); :func:`warm_up` compiles / loads them all, and reports how long that took,
+so a caller can account for it once per process.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+I32Array = npt.NDArray[np.int32]
+BoolArray = npt.NDArray[np.bool_]
+F64Array = npt.NDArray[np.float64]
+F32Array = npt.NDArray[np.float32]
+U8Array = npt.NDArray[np.uint8]
+IntArray = npt.NDArray[np.intp]
+
+_BIG = np.int32(1 << 20)
+
+
+@numba.njit(cache=True, nogil=True)
+def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
+    """Exact squared Euclidean distance (cells^2, int32) from each cell to the nearest ``True``
+    cell of ``mask`` (2-D); ``2**31 - 1`` everywhere if there is none.
+
+    Felzenszwalb & Huttenlocher's separable lower-envelope algorithm (Theory of Computing 8,
+    2012): a 1-D distance along every column, then the lower envelope of parabolas along every
+    row, in integers (the parabola intersections in float64 are exact enough: on a tie both
+    parabolas give the same integer). Hand-written because scipy's feature transform (the
+    previous implementation, same values) costs ~0.8 ms on a 160 x 160 window and dominated
+    the local costmap update.
+    """
+    h, w = mask.shape
+    big = _BIG
+    g = np.empty((h, w), dtype=np.int32)
+    for j in range(w):  # 1-D distances along the columns, row by row (contiguous)
+        g[0, j] = 0 if mask[0, j] else big
+    for i in range(1, h):
+        for j in range(w):
+            if mask[i, j]:
+                g[i, j] = 0
+            else:
+                u = g[i - 1, j]
+                g[i, j] = u + 1 if u < big else big
+    for i in range(h - 2, -1, -1):
+        for j in range(w):
+            u = g[i + 1, j] + 1
+            if u < g[i, j]:
+                g[i, j] = u
+    out = np.empty((h, w), dtype=np.int32)
+    v = np.empty(w, dtype=np.int64)
+    # z[k] = zn[k] / zd[k] (zd > 0): where parabola k of the envelope starts (exact rationals)
+    zn = np.empty(w, dtype=np.int64)
+    zd = np.empty(w, dtype=np.int64)
+    fq2 = np.empty(w, dtype=np.int64)  # f(q) + q^2 of the envelope's parabolas
+    limit = np.int64(2**31 - 1)
+    for i in range(h):
+        k = -1
+        for q in range(w):
+            gq = g[i, q]
+            if gq >= big:
+                continue
+            a = np.int64(gq) * gq + q * q
+            fq2[q] = a
+            while k >= 0:
+                p = v[k]
+                num = a - fq2[p]
+                den = 2 * (q - p)
+                if k > 0 and num * zd[k] <= zn[k] * den:  # s <= z[k]: parabola k is hidden
+                    k -= 1
+                    continue
+                break
+            k += 1
+            v[k] = q
+            if k > 0:
+                zn[k] = num
+                zd[k] = den
+        if k < 0:
+            for j in range(w):
+                out[i, j] = limit
+            continue
+        k2 = 0
+        for j in range(w):
+            while k2 < k and zn[k2 + 1] < j * zd[k2 + 1]:
+                k2 += 1
+            p = v[k2]
+            val = fq2[p] - p * p + (j - p) * (j - p)
+            out[i, j] = val if val < limit else limit
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def rollout_costs(xs: F64Array, ys: F64Array, cos_th: F64Array, sin_th: F64Array,
+                  starts: IntArray, counts: IntArray, data: U8Array, dist: F32Array,
+                  sq: I32Array, origin_x: float, origin_y: float, res: float,
+                  lut_centre: U8Array, lut_outline: U8Array, coarse_x: F32Array,
+                  coarse_y: F32Array, fine_x: F32Array, fine_y: F32Array, band_dist: float,
+                  unsure_dist: float, skip_first: bool
+                  ) -> tuple[BoolArray, F64Array, IntArray, IntArray]:  # pragma: no cover
+    """Collision and occupancy cost of each DWA rollout (see ``DwaPlanner._evaluate``, whose
+    numpy code this is, point for point and rounding for rounding).
+
+    Points ``p`` (world x, y and heading cos/sin) are laid out row by row: row ``r`` holds
+    points ``starts[r] .. starts[r] + counts[r] - 1`` plus the shared point 0 (the current
+    pose; not checked for collision if ``skip_first``). ``coarse_*`` / ``fine_*`` are the
+    footprint outline points in cell units (float32). Returns per row: collided, the highest
+    cost (float64), and the cell (ix, iy) of its last point.
+    """
+    h, w = data.shape
+    n_pts = xs.size
+    nr = starts.size
+    hit = np.zeros(n_pts, dtype=np.bool_)
+    occ = np.zeros(n_pts, dtype=np.float64)
+    pix = np.empty(n_pts, dtype=np.int64)
+    piy = np.empty(n_pts, dtype=np.int64)
+    nl_c = lut_centre.size - 1
+    nl_o = lut_outline.size - 1
+    inv = 1.0 / res
+    for p in range(n_pts):
+        ix = math.floor((xs[p] - origin_x) / res)
+        iy = math.floor((ys[p] - origin_y) / res)
+        pix[p] = ix
+        piy[p] = iy
+        if 0 <= ix < w and 0 <= iy < h:
+            c = data[iy, ix]
+            d = float(dist[iy, ix])
+            s = int(sq[iy, ix])
+        else:
+            c = np.uint8(255)
+            d = 0.0
+            s = 0
+        h_p = c >= 253
+        o = float(c)
+        lc = float(lut_centre[min(s, nl_c)])
+        if lc > o:
+            o = lc
+        if not h_p and d < band_dist:
+            gx = np.float32((xs[p] - origin_x) * inv)
+            gy = np.float32((ys[p] - origin_y) * inv)
+            cs = np.float32(cos_th[p])
+            sn = np.float32(sin_th[p])
+            dmin = np.float32(np.inf)
+            smin = 2**31 - 1
+            for q in range(coarse_x.size):
+                jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
+                jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
+                if 0 <= jx < w and 0 <= jy < h:
+                    dq = dist[jy, jx]
+                    sqq = int(sq[jy, jx])
+                else:
+                    dq = np.float32(0.0)
+                    sqq = 0
+                if dq < dmin:
+                    dmin = dq
+                if sqq < smin:
+                    smin = sqq
+            lo = float(lut_outline[min(smin, nl_o)])
+            if lo > o:
+                o = lo
+            if np.float64(dmin) <= unsure_dist:
+                fmax = 0
+                for q in range(fine_x.size):
+                    jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
+                    jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
+                    cq = int(data[jy, jx]) if 0 <= jx < w and 0 <= jy < h else 255
+                    if cq > fmax:
+                        fmax = cq
+                h_p = fmax >= 254
+                if fmax > o:
+                    o = float(fmax)
+        hit[p] = h_p
+        occ[p] = o
+    if skip_first:
+        hit[0] = False
+    collided = np.empty(nr, dtype=np.bool_)
+    occ_cost = np.empty(nr, dtype=np.float64)
+    last_ix = np.empty(nr, dtype=np.int64)
+    last_iy = np.empty(nr, dtype=np.int64)
+    for r in range(nr):
+        hr = hit[0]
+        orr = occ[0]
+        for p in range(starts[r], starts[r] + counts[r]):
+            if hit[p]:
+                hr = True
+            if occ[p] > orr:
+                orr = occ[p]
+        collided[r] = hr
+        occ_cost[r] = orr
+        last = starts[r] + counts[r] - 1 if counts[r] > 0 else 0
+        last_ix[r] = pix[last]
+        last_iy[r] = piy[last]
+    return collided, occ_cost, last_ix, last_iy
+
+
+@numba.njit(cache=True, nogil=True)
+def path_distances(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
+                   remaining: F64Array) -> tuple[F64Array, F64Array]:  # pragma: no cover
+    """``DwaPlanner._distances`` (4-connected distance to the nearest path cell, the last one
+    on ties, and that plus the path length from it to the local goal), the same pruning of
+    path cells that cannot be nearest, as loops."""
+    nq = qx.size
+    npath = px.size
+    keep = np.ones(npath, dtype=np.bool_)
+    if nq > 0 and npath > 16:
+        x0 = qx.min()
+        x1 = qx.max()
+        y0 = qy.min()
+        y1 = qy.max()
+        far_min = np.int64(2**62)
+        for j in range(npath):
+            f = max(abs(px[j] - x0), abs(px[j] - x1)) + max(abs(py[j] - y0), abs(py[j] - y1))
+            if f < far_min:
+                far_min = f
+        for j in range(npath):
+            near = max(max(x0 - px[j], px[j] - x1), 0) + max(max(y0 - py[j], py[j] - y1), 0)
+            keep[j] = near <= far_min
+    pd = np.empty(nq, dtype=np.float64)
+    gd = np.empty(nq, dtype=np.float64)
+    for i in range(nq):
+        best = np.int64(2**62)
+        bj = -1
+        for j in range(npath):
+            if not keep[j]:
+                continue
+            m = abs(qx[i] - px[j]) + abs(qy[i] - py[j])
+            if m <= best:  # the last of the nearest
+                best = m
+                bj = j
+        pd[i] = float(best)
+        gd[i] = float(best) + remaining[bj]
+    return pd, gd
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) every kernel; returns the seconds it took."""
+    t0 = time.perf_counter()
+    squared_edt(np.zeros((2, 2), dtype=np.bool_))
+    z64, z32 = np.zeros(1), np.zeros(1, dtype=np.float32)
+    i1 = np.ones(1, dtype=np.intp)
+    lut = np.zeros(2, dtype=np.uint8)
+    rollout_costs(z64, z64, z64, z64, i1 * 0, i1, np.zeros((2, 2), dtype=np.uint8),
+                  np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32),
+                  0.0, 0.0, 1.0, lut, lut, z32, z32, z32, z32, 1.0, 1.0, True)
+    path_distances(i1, i1, i1, i1, z64)
+    return time.perf_counter() - t0
