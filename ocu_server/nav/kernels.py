@@ -116,91 +116,99 @@ def rollout_costs(xs: F64Array, ys: F64Array, cos_th: F64Array, sin_th: F64Array
     points ``starts[r] .. starts[r] + counts[r] - 1`` plus the shared point 0 (the current
     pose; not checked for collision if ``skip_first``). ``coarse_*`` / ``fine_*`` are the
     footprint outline points in cell units (float32). Returns per row: collided, the highest
-    cost (float64), and the cell (ix, iy) of its last point.
+    cost (float64; meaningless for a collided row, whose remaining points are skipped: the
+    rollout is invalid whatever they cost), and the cell (ix, iy) of its last point.
+
+    One flat loop on purpose: a per-point helper function costs ~10x more (every call
+    increments and decrements the reference counts of the ten arrays it is passed).
     """
     h, w = data.shape
-    n_pts = xs.size
     nr = starts.size
-    hit = np.zeros(n_pts, dtype=np.bool_)
-    occ = np.zeros(n_pts, dtype=np.float64)
-    pix = np.empty(n_pts, dtype=np.int64)
-    piy = np.empty(n_pts, dtype=np.int64)
     nl_c = lut_centre.size - 1
     nl_o = lut_outline.size - 1
     inv = 1.0 / res
-    for p in range(n_pts):
-        ix = math.floor((xs[p] - origin_x) / res)
-        iy = math.floor((ys[p] - origin_y) / res)
-        pix[p] = ix
-        piy[p] = iy
-        if 0 <= ix < w and 0 <= iy < h:
-            c = data[iy, ix]
-            d = float(dist[iy, ix])
-            s = int(sq[iy, ix])
-        else:
-            c = np.uint8(255)
-            d = 0.0
-            s = 0
-        h_p = c >= 253
-        o = float(c)
-        lc = float(lut_centre[min(s, nl_c)])
-        if lc > o:
-            o = lc
-        if not h_p and d < band_dist:
-            gx = np.float32((xs[p] - origin_x) * inv)
-            gy = np.float32((ys[p] - origin_y) * inv)
-            cs = np.float32(cos_th[p])
-            sn = np.float32(sin_th[p])
-            dmin = np.float32(np.inf)
-            smin = 2**31 - 1
-            for q in range(coarse_x.size):
-                jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
-                jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
-                if 0 <= jx < w and 0 <= jy < h:
-                    dq = dist[jy, jx]
-                    sqq = int(sq[jy, jx])
-                else:
-                    dq = np.float32(0.0)
-                    sqq = 0
-                if dq < dmin:
-                    dmin = dq
-                if sqq < smin:
-                    smin = sqq
-            lo = float(lut_outline[min(smin, nl_o)])
-            if lo > o:
-                o = lo
-            if np.float64(dmin) <= unsure_dist:
-                fmax = 0
-                for q in range(fine_x.size):
-                    jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
-                    jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
-                    cq = int(data[jy, jx]) if 0 <= jx < w and 0 <= jy < h else 255
-                    if cq > fmax:
-                        fmax = cq
-                h_p = fmax >= 254
-                if fmax > o:
-                    o = float(fmax)
-        hit[p] = h_p
-        occ[p] = o
-    if skip_first:
-        hit[0] = False
     collided = np.empty(nr, dtype=np.bool_)
     occ_cost = np.empty(nr, dtype=np.float64)
     last_ix = np.empty(nr, dtype=np.int64)
     last_iy = np.empty(nr, dtype=np.int64)
-    for r in range(nr):
-        hr = hit[0]
-        orr = occ[0]
-        for p in range(starts[r], starts[r] + counts[r]):
-            if hit[p]:
+    h0 = False
+    o0 = 0.0
+    for r in range(-1, nr):  # r = -1: the shared point 0 first
+        if r < 0:
+            p_lo, p_hi = 0, 1
+        else:
+            p_lo = max(starts[r], 1)
+            p_hi = starts[r] + counts[r]
+        hr = h0
+        orr = o0
+        for p in range(p_lo, p_hi):
+            if hr and r >= 0:
+                break
+            ix = math.floor((xs[p] - origin_x) / res)
+            iy = math.floor((ys[p] - origin_y) / res)
+            if 0 <= ix < w and 0 <= iy < h:
+                c = int(data[iy, ix])
+                d = float(dist[iy, ix])
+                s = int(sq[iy, ix])
+            else:
+                c = 255
+                d = 0.0
+                s = 0
+            hp = c >= 253
+            o = float(c)
+            lc = float(lut_centre[min(s, nl_c)])
+            if lc > o:
+                o = lc
+            if not hp and d < band_dist:
+                gx = np.float32((xs[p] - origin_x) * inv)
+                gy = np.float32((ys[p] - origin_y) * inv)
+                cs = np.float32(cos_th[p])
+                sn = np.float32(sin_th[p])
+                dmin = np.float32(np.inf)
+                smin = 2**31 - 1
+                for q in range(coarse_x.size):
+                    jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
+                    jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
+                    if 0 <= jx < w and 0 <= jy < h:
+                        dq = dist[jy, jx]
+                        sqq = int(sq[jy, jx])
+                    else:
+                        dq = np.float32(0.0)
+                        sqq = 0
+                    if dq < dmin:
+                        dmin = dq
+                    if sqq < smin:
+                        smin = sqq
+                lo = float(lut_outline[min(smin, nl_o)])
+                if lo > o:
+                    o = lo
+                if np.float64(dmin) <= unsure_dist:
+                    fmax = 0
+                    for q in range(fine_x.size):
+                        jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
+                        jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
+                        cq = int(data[jy, jx]) if 0 <= jx < w and 0 <= jy < h else 255
+                        if cq > fmax:
+                            fmax = cq
+                        if cq >= 254:  # lethal or unknown under the outline: a collision
+                            hp = True
+                            if r >= 0:  # (point 0's cost counts for every row: finish it)
+                                break
+                    if fmax > o:
+                        o = float(fmax)
+            if r < 0:
+                h0 = hp and not skip_first
+                o0 = o
+            elif hp:
                 hr = True
-            if occ[p] > orr:
-                orr = occ[p]
-        collided[r] = hr
-        occ_cost[r] = orr
-        last = starts[r] + counts[r] - 1 if counts[r] > 0 else 0
-        last_ix[r] = pix[last]
-        last_iy[r] = piy[last]
+            elif o > orr:
+                orr = o
+        if r >= 0:
+            collided[r] = hr
+            occ_cost[r] = orr
+            last = p_hi - 1 if counts[r] > 0 else 0
+            last_ix[r] = math.floor((xs[last] - origin_x) / res)
+            last_iy[r] = math.floor((ys[last] - origin_y) / res)
     return collided, occ_cost, last_ix, last_iy
 
 
