@@ -223,6 +223,15 @@ class DwaPlanner:
             self._fine = _outline(cfg.footprint, res)
             self._fine_res = res
         fine_outline = self._fine
+        if cm.sq_distance is not None and cm.distance is not None:
+            n, counts, starts, t, th = kernels.rollout_layout(
+                vs, ws, cfg.sim_time, cfg.sim_granularity, cfg.angular_sim_granularity,
+                pose.theta)
+            sin_th, cos_th = np.sin(th), np.cos(th)  # numpy's, as below (never numba's libm)
+            xs, ys = kernels.rollout_points(vs, ws, counts, starts, t, sin_th, cos_th, pose.x,
+                                            pose.y, math.sin(pose.theta), math.cos(pose.theta))
+            return self._score_compiled(pose, vs, ws, n, int(n.max()), counts, starts, xs, ys,
+                                        cos_th, sin_th, th, cm, path_cells, remaining)
         n = np.maximum((np.maximum(np.abs(vs) * cfg.sim_time / cfg.sim_granularity,
                                    np.abs(ws) / cfg.angular_sim_granularity) + 0.5
                         ).astype(np.intp), 1)
@@ -250,9 +259,6 @@ class DwaPlanner:
             vt = vs[row[sp]] * t[sp]
             xs[sp] = pose.x + vt * math.cos(pose.theta)
             ys[sp] = pose.y + vt * math.sin(pose.theta)
-        if cm.sq_distance is not None and cm.distance is not None:
-            return self._score_compiled(pose, vs, ws, n, kmax, counts, starts, xs, ys, cos_th,
-                                        sin_th, th, cm, path_cells, remaining)
         ix = np.floor((xs - cm.origin_x) / res).astype(np.intp)
         iy = np.floor((ys - cm.origin_y) / res).astype(np.intp)
         inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)

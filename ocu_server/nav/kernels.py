@@ -102,6 +102,62 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def rollout_layout(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity: float,
+                   angular_sim_granularity: float, theta0: float
+                   ) -> tuple[IntArray, IntArray, IntArray, F64Array, F64Array]:  # pragma: no cover
+    """Step counts and the distinct rollout points' times and headings (``DwaPlanner.
+    _evaluate``'s layout, the same float64 operations): returns ``(n, counts, starts, t,
+    theta)``; row ``r`` owns points ``starts[r] .. starts[r] + counts[r] - 1`` (its steps
+    k = 1 .. n - 1; row 0 also owns k = 0, the current pose shared by all rows)."""
+    nr = vs.size
+    n = np.empty(nr, dtype=np.intp)
+    counts = np.empty(nr, dtype=np.intp)
+    starts = np.empty(nr, dtype=np.intp)
+    total = 0
+    for r in range(nr):
+        a = abs(vs[r]) * sim_time / sim_granularity
+        b = abs(ws[r]) / angular_sim_granularity
+        m = int((a if a > b else b) + 0.5)
+        n[r] = m if m > 1 else 1
+        counts[r] = n[r] if r == 0 else n[r] - 1
+        starts[r] = total
+        total += counts[r]
+    t = np.empty(total, dtype=np.float64)
+    th = np.empty(total, dtype=np.float64)
+    for r in range(nr):
+        step = sim_time / n[r]
+        k0 = 0 if r == 0 else 1
+        for i in range(counts[r]):
+            p = starts[r] + i
+            t[p] = float(k0 + i) * step
+            th[p] = theta0 + ws[r] * t[p]
+    return n, counts, starts, t, th
+
+
+@numba.njit(cache=True, nogil=True)
+def rollout_points(vs: F64Array, ws: F64Array, counts: IntArray, starts: IntArray,
+                   t: F64Array, sin_th: F64Array, cos_th: F64Array, x0: float, y0: float,
+                   sin0: float, cos0: float) -> tuple[F64Array, F64Array]:  # pragma: no cover
+    """World positions of the rollout points (closed-form arcs; straight lines for
+    ``|w| < 1e-9``), as ``DwaPlanner._evaluate`` computes them."""
+    xs = np.empty(t.size, dtype=np.float64)
+    ys = np.empty(t.size, dtype=np.float64)
+    for r in range(vs.size):
+        v = vs[r]
+        straight = abs(ws[r]) < 1e-9
+        vw = v / (1.0 if straight else ws[r])
+        for p in range(starts[r], starts[r] + counts[r]):
+            if straight:
+                vt = v * t[p]
+                xs[p] = x0 + vt * cos0
+                ys[p] = y0 + vt * sin0
+            else:
+                xs[p] = x0 + vw * (sin_th[p] - sin0)
+                ys[p] = y0 - vw * (cos_th[p] - cos0)
+    return xs, ys
+
+
+@numba.njit(cache=True, nogil=True)
 def rollout_costs(xs: F64Array, ys: F64Array, cos_th: F64Array, sin_th: F64Array,
                   starts: IntArray, counts: IntArray, data: U8Array, dist: F32Array,
                   sq: I32Array, origin_x: float, origin_y: float, res: float,
@@ -262,4 +318,6 @@ def warm_up() -> float:
                   np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32),
                   0.0, 0.0, 1.0, lut, lut, z32, z32, z32, z32, 1.0, 1.0, True)
     path_distances(i1, i1, i1, i1, z64)
+    n, counts, starts, t, th = rollout_layout(z64, z64, 1.0, 1.0, 1.0, 0.0)
+    rollout_points(z64, z64, counts, starts, t, t, t, 0.0, 0.0, 0.0, 1.0)
     return time.perf_counter() - t0
