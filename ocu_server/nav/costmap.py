@@ -479,8 +479,11 @@ class LocalCostmap:
                 s_unk[win] = st.unknown_mask[sy0:sy1, sx0:sx1]
             lethal |= s_leth
             unknown = s_unk & ~lethal
-        cost, dist, sq = inflate_sq(lethal, res, self._r_ins, cfg.inflation_radius,
-                                    cfg.cost_scaling_factor, unknown)
+        else:
+            unknown = np.zeros_like(lethal)
+        # inflate_sq in one compiled pass (the same values)
+        lut = _cost_table(res, self._r_ins, cfg.inflation_radius, cfg.cost_scaling_factor)
+        cost, dist, sq = kernels.inflate_window(lethal, unknown, lut, res)
         self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
                                self._gy + self._iy0 * res, dist, sq)
         return self._costmap

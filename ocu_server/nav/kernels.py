@@ -102,6 +102,70 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
+def _any_exposed(unknown: BoolArray, lethal: BoolArray) -> bool:  # pragma: no cover
+    """Whether an unknown cell has an 8-neighbour that is neither unknown nor lethal."""
+    h, w = unknown.shape
+    for i in range(h):
+        for j in range(w):
+            if not unknown[i, j]:
+                continue
+            for di in range(-1, 2):
+                for dj in range(-1, 2):
+                    a, b = i + di, j + dj
+                    if 0 <= a < h and 0 <= b < w and not unknown[a, b] and not lethal[a, b]:
+                        return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def inflate_window(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: float
+                   ) -> tuple[U8Array, F32Array, I32Array]:  # pragma: no cover - compiled
+    """``costmap.inflate_sq(lethal, ..., unknown)`` in one pass (the same values): costs by
+    the table ``lut`` over squared cell distances, float32 distances ``sqrt(float32(sq)) *
+    float32(res)``, unknown cells (not within the inscribed radius) 255, distances to lethal
+    *or* unknown cells."""
+    h, w = lethal.shape
+    far = np.int32(2**31 - 1)
+    r32 = np.float32(res)
+    nl = lut.size - 1
+    cost = np.zeros((h, w), dtype=np.uint8)
+    dist = np.empty((h, w), dtype=np.float32)
+    any_lethal = False
+    any_unknown = False
+    for i in range(h):
+        for j in range(w):
+            any_lethal |= lethal[i, j]
+            any_unknown |= unknown[i, j]
+    if any_lethal:
+        sq = squared_edt(lethal)
+        for i in range(h):
+            for j in range(w):
+                s = sq[i, j]
+                dist[i, j] = np.sqrt(np.float32(s)) * r32
+                cost[i, j] = lut[min(s, nl)]
+    else:
+        sq = np.full((h, w), far, dtype=np.int32)
+        dist[:, :] = np.inf
+    if any_unknown:
+        for i in range(h):
+            for j in range(w):
+                if unknown[i, j] and cost[i, j] < 253:
+                    cost[i, j] = 255
+        if _any_exposed(unknown, lethal):
+            sq = squared_edt(lethal | unknown)
+            for i in range(h):
+                for j in range(w):
+                    dist[i, j] = np.sqrt(np.float32(sq[i, j])) * r32
+        else:  # unknown only behind obstacles: nothing free is nearer to it than to them
+            for i in range(h):
+                for j in range(w):
+                    if unknown[i, j]:
+                        dist[i, j] = 0.0
+                        sq[i, j] = 0
+    return cost, dist, sq
+
+
+@numba.njit(cache=True, nogil=True)
 def rollout_layout(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity: float,
                    angular_sim_granularity: float, theta0: float
                    ) -> tuple[IntArray, IntArray, IntArray, F64Array, F64Array]:  # pragma: no cover
@@ -311,6 +375,8 @@ def warm_up() -> float:
     """Compile (or load from the cache) every kernel; returns the seconds it took."""
     t0 = time.perf_counter()
     squared_edt(np.zeros((2, 2), dtype=np.bool_))
+    inflate_window(np.eye(2, dtype=np.bool_), ~np.eye(2, dtype=np.bool_),
+                   np.zeros(2, dtype=np.uint8), 1.0)
     z64, z32 = np.zeros(1), np.zeros(1, dtype=np.float32)
     i1 = np.ones(1, dtype=np.intp)
     lut = np.zeros(2, dtype=np.uint8)
@@ -318,6 +384,6 @@ def warm_up() -> float:
                   np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32),
                   0.0, 0.0, 1.0, lut, lut, z32, z32, z32, z32, 1.0, 1.0, True)
     path_distances(i1, i1, i1, i1, z64)
-    n, counts, starts, t, th = rollout_layout(z64, z64, 1.0, 1.0, 1.0, 0.0)
+    _, counts, starts, t, _ = rollout_layout(z64, z64, 1.0, 1.0, 1.0, 0.0)
     rollout_points(z64, z64, counts, starts, t, t, t, 0.0, 0.0, 0.0, 1.0)
     return time.perf_counter() - t0
