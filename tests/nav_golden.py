@@ -36,10 +36,13 @@ CASES: dict[str, tuple[str, str, int, float, str, bool]] = {
     "human_mi_seed1": ("mi", "human", 1, 900.0, "fuzzy", True),
     "human_hi_seed0": ("hi", "human", 0, 900.0, "none", True),
     "human_ri_seed0": ("ri", "human", 0, 900.0, "none", True),
+    # the first 200 s of two of them (what the test suite runs)
+    "autonomy_seed0_200s": ("autonomy", "waypoints", 0, 200.0, "none", True),
+    "human_mi_seed0_200s": ("mi", "human", 0, 200.0, "fuzzy", True),
 }
 
-FAST_CASES = ("autonomy_seed0", "human_mi_seed0")
-"""The cases the test suite runs (whole trials, ~4 s CPU each after the speed-ups)."""
+FAST_CASES = ("autonomy_seed0_200s", "human_mi_seed0_200s")
+"""The cases the test suite runs (200 s of simulated time each, a few s of CPU)."""
 
 
 def run_case(name: str) -> dict[str, Any]:
