@@ -573,22 +573,12 @@ class DwaPlanner:
         dbg.window = (v_min, v_max, w_min, w_max)
         nv, nw = cfg.vx_samples, cfg.vtheta_samples
         dv, dw = (v_max - v_min) / (nv - 1), (w_max - w_min) / (nw - 1)
-        # Forward candidates in the original loop order: per speed, w = 0 then min .. max - dw.
-        fv: F64Array
-        fw: F64Array
-        if self.escaping:
-            fv, fw = np.empty(0), np.empty(0)
-        else:
-            sp = v_min + dv * np.arange(nv)
-            turns = np.concatenate([[0.0], w_min + dw * np.arange(nw - 1)])
-            fv, fw = np.repeat(sp, nw), np.tile(turns, nv)
-        raw = w_min + dw * np.arange(nw)
-        rw = np.where(raw > 0.0, np.maximum(raw, cfg.min_in_place_vel_theta),
-                      np.minimum(raw, -cfg.min_in_place_vel_theta))
-        vs = np.concatenate([fv, np.zeros(nw), [cfg.escape_vel]])
-        ws = np.concatenate([fw, rw, [0.0]])
+        # Forward candidates in the original loop order: per speed, w = 0 then min .. max - dw;
+        # then the rotations in place; then the escape reverse.
+        vs, ws, raw = kernels.dwa_candidates(v_min, dv, nv, w_min, dw, nw, not self.escaping,
+                                             cfg.min_in_place_vel_theta, cfg.escape_vel)
         r = self._evaluate(pose, vs, ws, cm, cells, remaining)
-        nf = fv.size
+        nf = vs.size - nw - 1
         dbg.n_candidates = int(vs.size)
         dbg.n_valid = int(np.count_nonzero(r.cost[:-1] >= 0.0))
 

@@ -166,6 +166,36 @@ def inflate_window(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: flo
 
 
 @numba.njit(cache=True, nogil=True)
+def dwa_candidates(v_min: float, dv: float, nv: int, w_min: float, dw: float, nw: int,
+                   forward: bool, min_in_place: float, escape_vel: float
+                   ) -> tuple[F64Array, F64Array, F64Array]:  # pragma: no cover - compiled
+    """``DwaPlanner.compute``'s candidate list, the same values in the same order:
+    ``(vs, ws, raw)``: per speed ``v_min + dv k`` (if ``forward``), w = 0 then
+    ``w_min + dw j`` (j < nw - 1); then the nw rotations in place (the raw rates ``w_min + dw
+    j`` pushed out to ``+-min_in_place``); then the escape reverse."""
+    nf = nv * nw if forward else 0
+    vs = np.empty(nf + nw + 1, dtype=np.float64)
+    ws = np.empty(nf + nw + 1, dtype=np.float64)
+    raw = np.empty(nw, dtype=np.float64)
+    for k in range(nv if forward else 0):
+        v = v_min + dv * float(k)
+        for j in range(nw):
+            vs[k * nw + j] = v
+            ws[k * nw + j] = 0.0 if j == 0 else w_min + dw * float(j - 1)
+    for j in range(nw):
+        rj = w_min + dw * float(j)
+        raw[j] = rj
+        vs[nf + j] = 0.0
+        if rj > 0.0:
+            ws[nf + j] = rj if rj > min_in_place else min_in_place
+        else:
+            ws[nf + j] = rj if rj < -min_in_place else -min_in_place
+    vs[nf + nw] = escape_vel
+    ws[nf + nw] = 0.0
+    return vs, ws, raw
+
+
+@numba.njit(cache=True, nogil=True)
 def rollout_layout(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity: float,
                    angular_sim_granularity: float, theta0: float
                    ) -> tuple[IntArray, IntArray, IntArray, F64Array, F64Array]:  # pragma: no cover
@@ -384,6 +414,7 @@ def warm_up() -> float:
                   np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32),
                   0.0, 0.0, 1.0, lut, lut, z32, z32, z32, z32, 1.0, 1.0, True)
     path_distances(i1, i1, i1, i1, z64)
+    dwa_candidates(0.0, 0.1, 2, -1.0, 0.5, 3, True, 0.4, -0.1)
     _, counts, starts, t, _ = rollout_layout(z64, z64, 1.0, 1.0, 1.0, 0.0)
     rollout_points(z64, z64, counts, starts, t, t, t, 0.0, 0.0, 0.0, 1.0)
     return time.perf_counter() - t0
