@@ -483,22 +483,10 @@ class DwaPlanner:
             np.cumsum(np.hypot(np.diff(px), np.diff(py)), out=s[1:])
             q = np.append(np.arange(0.0, s[-1], cm.resolution / 2.0), s[-1])
             px, py = np.interp(q, s, px), np.interp(q, s, py)
-        ix = np.floor((px - cm.origin_x) / cm.resolution).astype(np.intp)
-        iy = np.floor((py - cm.origin_y) / cm.resolution).astype(np.intp)
-        ok = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
-        if not ok.all():
-            ix, iy = ix[ok], iy[ok]
-        if ix.size > 1:  # drop consecutive repeats of a cell
-            new = np.empty(ix.size, dtype=np.bool_)
-            new[0] = True
-            np.not_equal(ix[1:], ix[:-1], out=new[1:])
-            new[1:] |= iy[1:] != iy[:-1]
-            ix, iy = ix[new], iy[new]
-        cells = np.column_stack([ix, iy])
-        remaining = np.zeros(ix.size)
-        if ix.size > 1:
-            steps = np.abs(np.diff(ix)) + np.abs(np.diff(iy))
-            np.cumsum(steps[::-1], out=remaining[-2::-1])
+        # cells inside the window, consecutive repeats dropped, remaining lengths: compiled
+        cells, remaining = kernels.path_cells(
+            np.ascontiguousarray(px, dtype=np.float64), np.ascontiguousarray(py, dtype=np.float64),
+            cm.origin_x, cm.origin_y, cm.resolution, cm.width, cm.height)
         return cells, remaining
 
     # -- the planner --------------------------------------------------------------------

@@ -196,6 +196,38 @@ def dwa_candidates(v_min: float, dv: float, nv: int, w_min: float, dw: float, nw
 
 
 @numba.njit(cache=True, nogil=True)
+def path_cells(px: F64Array, py: F64Array, origin_x: float, origin_y: float, res: float,
+               width: int, height: int) -> tuple[IntArray, F64Array]:  # pragma: no cover
+    """``DwaPlanner._path_cells`` after the densification: the window cells (P, 2) (ix, iy)
+    of the points inside the grid, consecutive repeats dropped, and the 4-connected path length
+    (cells) from each to the last one."""
+    n = px.size
+    ix = np.empty(n, dtype=np.intp)
+    iy = np.empty(n, dtype=np.intp)
+    m = 0
+    for i in range(n):
+        cx = math.floor((px[i] - origin_x) / res)
+        cy = math.floor((py[i] - origin_y) / res)
+        if not (0 <= cx < width and 0 <= cy < height):
+            continue
+        if m > 0 and cx == ix[m - 1] and cy == iy[m - 1]:
+            continue
+        ix[m] = cx
+        iy[m] = cy
+        m += 1
+    cells = np.empty((m, 2), dtype=np.intp)
+    remaining = np.zeros(m, dtype=np.float64)
+    acc = 0.0
+    for i in range(m - 1, -1, -1):
+        cells[i, 0] = ix[i]
+        cells[i, 1] = iy[i]
+        if i < m - 1:
+            acc += float(abs(ix[i + 1] - ix[i]) + abs(iy[i + 1] - iy[i]))
+            remaining[i] = acc
+    return cells, remaining
+
+
+@numba.njit(cache=True, nogil=True)
 def rollout_layout(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity: float,
                    angular_sim_granularity: float, theta0: float
                    ) -> tuple[IntArray, IntArray, IntArray, F64Array, F64Array]:  # pragma: no cover
@@ -414,6 +446,7 @@ def warm_up() -> float:
                   np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32),
                   0.0, 0.0, 1.0, lut, lut, z32, z32, z32, z32, 1.0, 1.0, True)
     path_distances(i1, i1, i1, i1, z64)
+    path_cells(z64, z64, 0.0, 0.0, 1.0, 2, 2)
     dwa_candidates(0.0, 0.1, 2, -1.0, 0.5, 3, True, 0.4, -0.1)
     _, counts, starts, t, _ = rollout_layout(z64, z64, 1.0, 1.0, 1.0, 0.0)
     rollout_points(z64, z64, counts, starts, t, t, t, 0.0, 0.0, 0.0, 1.0)
