@@ -2,7 +2,9 @@
 
 Run: ``.venv/bin/python benchmarks/bench_trial.py [--seeds N] [--repeat R]``. Prints medians of
 CPU time (``time.process_time``, what one core spends; robust on a loaded machine) and wall
-time; no assertions (the targets are >= 20x real time on one core, aiming at >= 100x).
+time; no assertions (the target is >= 100x real time on one core, issue 13). The compiled
+navigation kernels are loaded (or compiled, on a cold cache) first and that one-off cost is
+printed separately; ``--human`` also times the human-operator MI study trial.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Callable
 
 from ocu_server.arena import load_arena
 from ocu_server.geometry import Pose2D
+from ocu_server.nav import kernels
 from ocu_server.trial import Trial, TrialConfig
 from ocu_server.trial.runner import make_operator
 from ocu_server.trial.types import Event
@@ -86,14 +89,19 @@ def components() -> None:
         print(f"  {name:34s} {cpu:12.3f} {wall:9.3f}")
 
 
-def route(seeds: int, repeat: int) -> None:
-    """The full sim_maze route (autonomy, waypoint operator), ``repeat`` runs per seed."""
+def route(seeds: int, repeat: int, human: bool = False) -> None:
+    """The full sim_maze route (autonomy, waypoint operator; or with ``human`` the MI study
+    trial with the human-operator model and EMICS), ``repeat`` runs per seed."""
     arena = load_arena("sim_maze")
     cpu_rtfs, wall_rtfs = [], []
     for seed in range(seeds):
         for _ in range(repeat):
-            trial = Trial(arena, TrialConfig(mode="autonomy"), seed=seed)
-            operator = make_operator("waypoints", arena, seed)
+            if human:
+                trial = Trial(arena, TrialConfig(mode="mi", switcher="fuzzy"), seed=seed)
+                operator = make_operator("human", arena, seed)
+            else:
+                trial = Trial(arena, TrialConfig(mode="autonomy"), seed=seed)
+                operator = make_operator("waypoints", arena, seed)
             events: list[Event] = []
             c0, w0 = time.process_time(), time.perf_counter()
             while not trial.ended:
@@ -105,7 +113,8 @@ def route(seeds: int, repeat: int) -> None:
             print(f"  seed {seed}: completed={s['completed']} collisions={s['collisions']} "
                   f"sim {trial.t:.1f} s  CPU {cpu:.2f} s -> {trial.t / cpu:.1f}x  "
                   f"wall {wall:.2f} s -> {trial.t / wall:.1f}x real time")
-    print(f"sim_maze route, autonomy: median real-time factor {statistics.median(cpu_rtfs):.1f}x "
+    kind = "human MI" if human else "autonomy"
+    print(f"sim_maze route, {kind}: median real-time factor {statistics.median(cpu_rtfs):.1f}x "
           f"on CPU time (one core), {statistics.median(wall_rtfs):.1f}x on wall time")
 
 
@@ -113,6 +122,14 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=1, help="runs per seed")
+    ap.add_argument("--human", action="store_true", help="also the human-operator MI trial")
     a = ap.parse_args()
+    c0, w0 = time.process_time(), time.perf_counter()
+    kernels.warm_up()
+    print(f"compiled kernels ready (numba cache load or compile): CPU "
+          f"{time.process_time() - c0:.2f} s, wall {time.perf_counter() - w0:.2f} s (once per "
+          "process; a cold cache compiles, ~10 s CPU)")
     components()
     route(a.seeds, a.repeat)
+    if a.human:
+        route(a.seeds, a.repeat, human=True)
