@@ -26,7 +26,9 @@ ROOT = str(Path(__file__).resolve().parents[1])
 
 def _label(f: Frame) -> str:
     path = f.file_path or ""
-    if path.startswith(ROOT):
+    if "/ocu_server/" in path:
+        path = "ocu_server/" + path.split("/ocu_server/", 1)[1]
+    elif path.startswith(ROOT):
         path = path[len(ROOT) + 1:]
     elif "site-packages/" in path:
         path = path.split("site-packages/", 1)[1]
@@ -67,6 +69,11 @@ def main() -> None:
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--html", type=Path, default=None)
     a = ap.parse_args()
+    try:  # load (or compile) the compiled kernels outside the profile
+        from ocu_server.nav import kernels
+        kernels.warm_up()
+    except ImportError:  # the code before issue 13 had none
+        pass
     prof = Profiler(interval=0.0005)
     c0 = time.process_time()
     prof.start()
