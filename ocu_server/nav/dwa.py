@@ -446,6 +446,8 @@ class DwaPlanner:
         # box than some path cell is from its farthest corner): every nearest cell (and so
         # every tie) survives, so the result is unchanged. Compiled: ~300 x 300 small integer
         # operations per call, too many for numpy's per-call overhead to pay off.
+        if path_cells.shape[0] == 0:
+            raise ValueError("no path cells to measure the distance to")
         pd, gd = kernels.path_distances(
             np.ascontiguousarray(ex, dtype=np.intp), np.ascontiguousarray(ey, dtype=np.intp),
             np.ascontiguousarray(path_cells[:, 0], dtype=np.intp),
