@@ -48,6 +48,7 @@ import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.nav import kernels
 from ocu_server.nav.costmap import (
     INSCRIBED,
     LETHAL,
@@ -186,6 +187,9 @@ class DwaPlanner:
         self._fine_res = 0.0
         self._coarse_step = 0.1
         self._coarse = _outline(self.config.footprint, self._coarse_step)
+        self._tables_key: tuple[float, float, float, float] | None = None
+        self._tables_val: tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8], F32Array,
+                                F32Array, F32Array, F32Array] | None = None
         self.r_circ = _circ(self.config.footprint)
         self.r_ins = _ins(self.config.footprint)
         self.inflation_radius = 0.55
@@ -219,6 +223,15 @@ class DwaPlanner:
             self._fine = _outline(cfg.footprint, res)
             self._fine_res = res
         fine_outline = self._fine
+        if cm.sq_distance is not None and cm.distance is not None:
+            n, counts, starts, t, th = kernels.rollout_layout(
+                vs, ws, cfg.sim_time, cfg.sim_granularity, cfg.angular_sim_granularity,
+                pose.theta)
+            sin_th, cos_th = np.sin(th), np.cos(th)  # numpy's, as below (never numba's libm)
+            xs, ys = kernels.rollout_points(vs, ws, counts, starts, t, sin_th, cos_th, pose.x,
+                                            pose.y, math.sin(pose.theta), math.cos(pose.theta))
+            return self._score_compiled(pose, vs, ws, n, int(n.max()), counts, starts, xs, ys,
+                                        cos_th, sin_th, th, cm, path_cells, remaining)
         n = np.maximum((np.maximum(np.abs(vs) * cfg.sim_time / cfg.sim_granularity,
                                    np.abs(ws) / cfg.angular_sim_granularity) + 0.5
                         ).astype(np.intp), 1)
@@ -314,6 +327,58 @@ class DwaPlanner:
         return _Rollouts(cost, xs[last], ys[last], th[last], pose, vs, ws, n, kmax,
                          cfg.sim_time)
 
+    def _score_compiled(self, pose: Pose2D, vs: F64Array, ws: F64Array, n: IntArray,
+                        kmax: int, counts: IntArray, starts: IntArray, xs: F64Array,
+                        ys: F64Array, cos_th: F64Array, sin_th: F64Array, th: F64Array,
+                        cm: Costmap, path_cells: IntArray, remaining: F64Array) -> _Rollouts:
+        """The rest of :meth:`_evaluate` (from the rollout points on) in one compiled loop,
+        for a costmap that carries its squared cell distances: the same values (the costs of
+        distances come from tables over the squared distances, built with the same formula on
+        the same float32 distances)."""
+        cfg = self.config
+        assert cm.sq_distance is not None and cm.distance is not None
+        res = cm.resolution
+        tables = self._tables(res)
+        half_diag = 0.5 * math.sqrt(2.0) * res
+        collided, occ_cost, lix, liy = kernels.rollout_costs(
+            xs, ys, cos_th, sin_th, starts, counts, cm.data, cm.distance, cm.sq_distance,
+            cm.origin_x, cm.origin_y, res, tables[0], tables[1], tables[2], tables[3],
+            tables[4], tables[5], self.r_circ + half_diag, 0.5 * self._coarse_step + half_diag,
+            kmax > 1)
+        pdist, gdist = self._distances(lix, liy, path_cells, remaining)
+        cost = cfg.pdist_scale * pdist + cfg.gdist_scale * gdist + cfg.occdist_scale * occ_cost
+        cost = np.where(collided, COLLISION, cost)
+        last = np.cumsum(counts) - 1
+        last[counts == 0] = 0
+        return _Rollouts(cost, xs[last], ys[last], th[last], pose, vs, ws, n, kmax,
+                         cfg.sim_time)
+
+    def _tables(self, res: float) -> tuple[npt.NDArray[np.uint8], npt.NDArray[np.uint8],
+                                           F32Array, F32Array, F32Array, F32Array]:
+        """(centre cost, outline cost) per squared cell distance, and the coarse and fine
+        outline points in cell units (float32), for cells of ``res`` (m); cached."""
+        key = (res, self.r_ins, self.inflation_radius, self.cost_scaling_factor)
+        if self._tables_key != key or self._tables_val is None:
+            m = math.ceil((self.inflation_radius + self.r_ins) / res) + 3
+            sq = np.arange(m * m + 1, dtype=np.float32)
+            # exactly the distances the costmap holds: sqrt(float32(sq)) * float32(res)
+            d = (np.sqrt(sq) * np.float32(res)).astype(np.float64)
+            centre = cost_of_distance(d - self.r_ins, self.r_ins, self.inflation_radius,
+                                      self.cost_scaling_factor)
+            outline = cost_of_distance(d, self.r_ins, self.inflation_radius,
+                                       self.cost_scaling_factor)
+            # every larger squared distance (also SQ_FAR = inf) costs what the last entry does
+            assert centre[-1] == 0 and outline[-1] == 0
+            inv = 1.0 / res
+            fine = _outline(self.config.footprint, res)
+            f32 = np.float32
+            self._tables_val = (
+                centre, outline, (self._coarse[:, 0] * inv).astype(f32),
+                (self._coarse[:, 1] * inv).astype(f32), (fine[:, 0] * inv).astype(f32),
+                (fine[:, 1] * inv).astype(f32))
+            self._tables_key = key
+        return self._tables_val
+
     @staticmethod
     def _outline_flat(cm: Costmap, x: F64Array, y: F64Array, cs: F32Array, sn: F32Array,
                       outline: F64Array) -> tuple[IntArray, npt.NDArray[np.bool_] | None]:
@@ -376,29 +441,19 @@ class DwaPlanner:
         same values near the path without a search, and never measures through a wall.
         """
         # ``remaining`` strictly decreases along the path, so the smallest remaining length
-        # among the nearest path cells is that of the last one.
-        px = path_cells[:, 0].astype(np.int32)
-        py = path_cells[:, 1].astype(np.int32)
-        qx, qy = ex.astype(np.int32), ey.astype(np.int32)
-        keep: IntArray | None = None
-        if qx.size and px.size > 16:
-            # Drop path cells that cannot be nearest to any query cell: farther (Manhattan) from
-            # the queries' bounding box than some path cell is from its farthest corner. Every
-            # nearest cell (and so every tie) survives, so the result is unchanged.
-            x0, x1, y0, y1 = int(qx.min()), int(qx.max()), int(qy.min()), int(qy.max())
-            near = (np.maximum(np.maximum(x0 - px, px - x1), 0)
-                    + np.maximum(np.maximum(y0 - py, py - y1), 0))
-            far = np.maximum(np.abs(px - x0), np.abs(px - x1)) \
-                + np.maximum(np.abs(py - y0), np.abs(py - y1))
-            keep = np.flatnonzero(near <= far.min())
-            px, py = px[keep], py[keep]
-        md = np.abs(qx[:, None] - px[None, :])
-        md += np.abs(qy[:, None] - py[None, :])
-        j = (px.size - 1) - md[:, ::-1].argmin(axis=1)
-        pd = md[np.arange(md.shape[0]), j].astype(np.float64)
-        if keep is not None:
-            j = keep[j]
-        return pd, pd + remaining[j]
+        # among the nearest path cells is that of the last one. Path cells that cannot be
+        # nearest to any query cell are skipped (farther, Manhattan, from the queries' bounding
+        # box than some path cell is from its farthest corner): every nearest cell (and so
+        # every tie) survives, so the result is unchanged. Compiled: ~300 x 300 small integer
+        # operations per call, too many for numpy's per-call overhead to pay off.
+        if path_cells.shape[0] == 0:
+            raise ValueError("no path cells to measure the distance to")
+        pd, gd = kernels.path_distances(
+            np.ascontiguousarray(ex, dtype=np.intp), np.ascontiguousarray(ey, dtype=np.intp),
+            np.ascontiguousarray(path_cells[:, 0], dtype=np.intp),
+            np.ascontiguousarray(path_cells[:, 1], dtype=np.intp),
+            np.ascontiguousarray(remaining, dtype=np.float64))
+        return pd, gd
 
     # -- path handling ------------------------------------------------------------------
     def local_path(self, pose: Pose2D, path: F64Array) -> F64Array:
@@ -430,22 +485,10 @@ class DwaPlanner:
             np.cumsum(np.hypot(np.diff(px), np.diff(py)), out=s[1:])
             q = np.append(np.arange(0.0, s[-1], cm.resolution / 2.0), s[-1])
             px, py = np.interp(q, s, px), np.interp(q, s, py)
-        ix = np.floor((px - cm.origin_x) / cm.resolution).astype(np.intp)
-        iy = np.floor((py - cm.origin_y) / cm.resolution).astype(np.intp)
-        ok = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
-        if not ok.all():
-            ix, iy = ix[ok], iy[ok]
-        if ix.size > 1:  # drop consecutive repeats of a cell
-            new = np.empty(ix.size, dtype=np.bool_)
-            new[0] = True
-            np.not_equal(ix[1:], ix[:-1], out=new[1:])
-            new[1:] |= iy[1:] != iy[:-1]
-            ix, iy = ix[new], iy[new]
-        cells = np.column_stack([ix, iy])
-        remaining = np.zeros(ix.size)
-        if ix.size > 1:
-            steps = np.abs(np.diff(ix)) + np.abs(np.diff(iy))
-            np.cumsum(steps[::-1], out=remaining[-2::-1])
+        # cells inside the window, consecutive repeats dropped, remaining lengths: compiled
+        cells, remaining = kernels.path_cells(
+            np.ascontiguousarray(px, dtype=np.float64), np.ascontiguousarray(py, dtype=np.float64),
+            cm.origin_x, cm.origin_y, cm.resolution, cm.width, cm.height)
         return cells, remaining
 
     # -- the planner --------------------------------------------------------------------
@@ -520,22 +563,12 @@ class DwaPlanner:
         dbg.window = (v_min, v_max, w_min, w_max)
         nv, nw = cfg.vx_samples, cfg.vtheta_samples
         dv, dw = (v_max - v_min) / (nv - 1), (w_max - w_min) / (nw - 1)
-        # Forward candidates in the original loop order: per speed, w = 0 then min .. max - dw.
-        fv: F64Array
-        fw: F64Array
-        if self.escaping:
-            fv, fw = np.empty(0), np.empty(0)
-        else:
-            sp = v_min + dv * np.arange(nv)
-            turns = np.concatenate([[0.0], w_min + dw * np.arange(nw - 1)])
-            fv, fw = np.repeat(sp, nw), np.tile(turns, nv)
-        raw = w_min + dw * np.arange(nw)
-        rw = np.where(raw > 0.0, np.maximum(raw, cfg.min_in_place_vel_theta),
-                      np.minimum(raw, -cfg.min_in_place_vel_theta))
-        vs = np.concatenate([fv, np.zeros(nw), [cfg.escape_vel]])
-        ws = np.concatenate([fw, rw, [0.0]])
+        # Forward candidates in the original loop order: per speed, w = 0 then min .. max - dw;
+        # then the rotations in place; then the escape reverse.
+        vs, ws, raw = kernels.dwa_candidates(v_min, dv, nv, w_min, dw, nw, not self.escaping,
+                                             cfg.min_in_place_vel_theta, cfg.escape_vel)
         r = self._evaluate(pose, vs, ws, cm, cells, remaining)
-        nf = fv.size
+        nf = vs.size - nw - 1
         dbg.n_candidates = int(vs.size)
         dbg.n_valid = int(np.count_nonzero(r.cost[:-1] >= 0.0))
 
