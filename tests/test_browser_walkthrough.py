@@ -109,7 +109,7 @@ def test_toasts_coalesce_and_keep_clear_of_waypoints(ocu_factory: Factory,
                                                      browser: Any) -> None:
     o = ocu_factory(arena="training", mode="teleop")
     o.wait_js("document.getElementById('role-text').textContent === 'driver'")
-    ctx = browser.new_context(viewport={"width": 1280, "height": 800})
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
     try:
         ctx.add_init_script(INIT_SCRIPT)
         p2 = ctx.new_page()
@@ -181,13 +181,13 @@ def test_stop_and_loa_visible_at_every_size_and_map_does_not_jump(ocu_factory: F
     for w, h in VIEWPORTS:
         o.page.set_viewport_size({"width": w, "height": h})
         o.page.wait_for_timeout(250)
+        o.screenshot(f"walkthrough_layout_{w}x{h}")
         for sel in ("#btn-stop", "#loa-value"):
             assert _visible_unobscured(o, sel), f"{sel} not visible at {w}x{h}"
         if w >= 1600:  # the why panel's explanation is above the fold on desktops
             bottom = o.page.evaluate("document.getElementById('why-reason')"
                                      ".getBoundingClientRect().bottom")
             assert bottom <= h, (w, h, bottom)
-        o.screenshot(f"walkthrough_layout_{w}x{h}")
     o.page.set_viewport_size({"width": 1600, "height": 900})
     o.page.wait_for_timeout(250)
     # The pose-estimate outline is visible on white free space.

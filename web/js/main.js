@@ -149,7 +149,11 @@ const opstateChip = document.createElement("div");
 opstateChip.className = "opstate-chip small";
 opstateChip.id = "st-opstate";
 opstateChip.hidden = true;
-$("st-flags").after(opstateChip);
+// The chip shares the route line (keeps the why panel above the fold on desktops).
+const routeRow = document.createElement("div");
+routeRow.className = "route-row";
+$("st-route").before(routeRow);
+routeRow.append($("st-route"), opstateChip);
 new OperatorStateSender({
   taskPanel: $("task"),
   send: (m) => ui.role === "driver" && ui.conn && ui.conn.state === "open" && ui.conn.send(m) !== null,
