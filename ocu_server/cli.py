@@ -2,17 +2,24 @@
 
 Every user error (bad arena, bad option value, unreachable goal...) ends with one line on stderr
 ``ocu-sim: error: ...`` and exit code 2 — never a traceback.
+
+Start-up is cheap: each subcommand imports what it needs when it runs (``ocu-sim --version``
+and ``ocu-sim arenas`` load neither numpy nor the server stack; ``benchmarks/bench_cli.py``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
 EXIT_USAGE = 2
+# ``ocu_server.trial.runner.OPERATOR_KINDS``, repeated here so that building the parser does not
+# import the simulation (a test checks the two agree).
+OPERATOR_KINDS = ("waypoints", "scripted", "idle", "delegating", "human")
 
 
 class CliError(Exception):
@@ -24,9 +31,19 @@ def _fail(msg: str) -> NoReturn:
 
 
 # -- run --------------------------------------------------------------------------------------
-def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from ocu_server.trial.runner import OPERATOR_KINDS
+def seed_arg(text: str) -> int:
+    """argparse type of a random seed: an integer in [0, 2**63)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid seed {text!r}: expected an integer "
+                                         ">= 0") from None
+    if not 0 <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"invalid seed {value}: must be >= 0 and < 2**63")
+    return value
 
+
+def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("run", help="run one trial headless, as fast as the CPU allows",
                        description="Run one trial headless with a simulated operator and print "
                                    "its summary.")
@@ -38,7 +55,7 @@ def _add_run(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="simulated operator (default: waypoints)")
     p.add_argument("--switcher", default="fuzzy", choices=["fuzzy", "threshold", "none"],
                    help="LOA switcher used in mi/ri (default: fuzzy EMICS)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="random seed (>= 0, default 0)")
     p.add_argument("--max-time", type=float, default=900.0, metavar="S",
                    help="simulated time limit in seconds (default 900)")
     p.add_argument("--no-noise", action="store_true", help="disable the laser-noise regions")
@@ -55,8 +72,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ocu_server.trial.runner import make_operator, run_trial
     from ocu_server.trial.trial import Trial
 
-    if not args.max_time > 0:
-        _fail(f"--max-time must be > 0 s, got {args.max_time}")
+    if not (args.max_time > 0 and math.isfinite(args.max_time)):
+        _fail(f"--max-time must be a finite number > 0 s, got {args.max_time}")
     arena = _load_arena(args.arena)
     try:
         config = TrialConfig(mode=args.mode, switcher=args.switcher,
@@ -150,14 +167,47 @@ def _cmd_arena_check(args: argparse.Namespace) -> int:
 
 
 # -- serve ------------------------------------------------------------------------------------
-def _add_serve(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def _add_serve(sub: argparse._SubParsersAction[argparse.ArgumentParser], full: bool) -> None:
+    """``serve``; its options (and the server stack) only when ``full`` (the command is serve)."""
+    p = sub.add_parser("serve", help="start the OCU web server",
+                       description="Start the OCU web server (FastAPI on uvicorn).")
+    if full:
+        from ocu_server.api.serve import add_serve_arguments
+
+        add_serve_arguments(p)
+    p.set_defaults(func=_cmd_serve)
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    from ocu_server.api.serve import serve_from_args
+
+    _load_arena(args.arena)  # one line and exit 2, before anything starts
+    _check_port_free(args.host, args.port)
+    return serve_from_args(args)
+
+
+def _check_port_free(host: str, port: int) -> None:
+    """Fail with one line when ``host:port`` cannot be listened on (in use, no permission), so
+    that no "serving at" banner is printed for a server that never starts."""
+    import errno
+    import socket
+
+    if not 0 <= port <= 65535:
+        _fail(f"--port must be in 0..65535, got {port}")
     try:
-        from ocu_server.api.serve import add_serve_arguments, serve_from_args
-    except ImportError:
-        return
-    p = sub.add_parser("serve", help="start the OCU web server")
-    add_serve_arguments(p)
-    p.set_defaults(func=serve_from_args)
+        infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM,
+                                   flags=socket.AI_PASSIVE)
+    except socket.gaierror as exc:
+        _fail(f"--host {host!r}: {exc.strerror}")
+    family, kind, proto, _, addr = infos[0]
+    with socket.socket(family, kind, proto) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as uvicorn does
+        try:
+            sock.bind(addr)
+        except OSError as exc:
+            why = ("address already in use (another server? choose --port)"
+                   if exc.errno == errno.EADDRINUSE else exc.strerror or str(exc))
+            _fail(f"cannot listen on {host}:{port}: {why}")
 
 
 # -- main -------------------------------------------------------------------------------------
@@ -166,15 +216,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"ocu-sim: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _command_of(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (first word not starting with ``-``), if any."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``ocu-sim`` parser. ``argv`` (default ``sys.argv[1:]``) tells which subcommand will
+    run, so that only its heavy option tables are built (``serve``'s need the server stack)."""
     from ocu_server import __version__
+
+    command = _command_of(sys.argv[1:] if argv is None else argv)
 
     parser = _Parser(prog="ocu-sim", description="Operator Control Unit simulator for "
                                                  "variable-autonomy research.")
     parser.add_argument("--version", action="version", version=f"ocu-sim {__version__}")
     sub: argparse._SubParsersAction[argparse.ArgumentParser] = parser.add_subparsers(
         dest="command", required=True, parser_class=_Parser)
-    _add_serve(sub)
+    _add_serve(sub, full=command == "serve")
     _add_run(sub)
     _add_arenas(sub)
     from ocu_server.experiment.cli import add_study_commands
@@ -189,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     from ocu_server.experiment.cli import StudyCliError
 
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     try:
         rc = args.func(args)

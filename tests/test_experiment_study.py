@@ -71,7 +71,7 @@ def test_load_study_yaml(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("doc, where", [
     ({"name": "x", "conditions": []}, "conditions"),
-    ({"name": "x", "conditions": [{"name": "A", "mode": "warp"}]}, "conditions.0.mode"),
+    ({"name": "x", "conditions": [{"name": "A", "mode": "warp"}]}, "conditions[0].mode"),
     ({"name": "x", "conditions": [{"name": "A", "mode": "hi"}, {"name": "A", "mode": "mi"}]},
      "duplicate"),
     ({"name": "x", "conditions": [{"name": "A", "mode": "hi"}], "design": "random"}, "design"),
@@ -87,7 +87,7 @@ def test_bad_study_is_one_line(doc: dict[str, object], where: str) -> None:
 def test_bad_yaml_file(tmp_path: Path) -> None:
     f = tmp_path / "bad.yaml"
     f.write_text("name: [unclosed")
-    with pytest.raises(StudyError, match="not valid YAML"):
+    with pytest.raises(StudyError, match=r"bad.yaml: line 1, column 16: malformed YAML"):
         load_study(f)
     with pytest.raises(StudyError, match="cannot read"):
         load_study(tmp_path / "missing.yaml")

@@ -19,12 +19,19 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from pydantic import ValidationError
-from scipy import ndimage
 
 from ocu_server.arena.errors import ArenaError
 from ocu_server.arena.mapfile import load_map_yaml
 from ocu_server.arena.occupancy import FREE, OCCUPIED, UNKNOWN, OccupancyMap
 from ocu_server.arena.scenario import REGION_KINDS, Scenario, Shape
+from ocu_server.arena.search import (
+    ENV_VAR,
+    SCENARIO_FILE,
+    ArenaInfo,
+    arena_search_dirs,
+    list_arenas,
+    shipped_arenas_dir,
+)
 from ocu_server.arena.yamlio import line_of, load_yaml_mapping
 from ocu_server.geometry import Pose2D
 
@@ -47,8 +54,6 @@ __all__ = [
     "shipped_arenas_dir",
 ]
 
-SCENARIO_FILE = "scenario.yaml"
-ENV_VAR = "OCU_SIM_ARENAS"
 ROBOT_RADIUS_M = 0.25
 """Footprint radius (m) used by the checks (the Pioneer 3-DX body is ~0.45 x 0.42 m)."""
 INFLATION_RADIUS_M = 0.55
@@ -81,15 +86,6 @@ class Arena:
     def route_poses(self) -> list[Pose2D]:
         """Start pose then the route's waypoints, in order."""
         return self.scenario.route_poses()
-
-
-@dataclass(frozen=True)
-class ArenaInfo:
-    """A shipped or user arena found on the search path."""
-
-    name: str
-    path: Path
-    description: str = ""
 
 
 @dataclass
@@ -133,38 +129,6 @@ class ArenaReport:
         lines.extend(f"  error: {e}" for e in self.errors)
         lines.append("  OK" if self.ok else f"  FAILED ({len(self.errors)} error(s))")
         return "\n".join(lines)
-
-
-# -- locating ------------------------------------------------------------------------------
-def shipped_arenas_dir() -> Path:
-    """The ``arenas/`` folder shipped next to the ``ocu_server`` package."""
-    return Path(__file__).resolve().parents[2] / "arenas"
-
-
-def arena_search_dirs() -> list[Path]:
-    """``$OCU_SIM_ARENAS`` folders (os.pathsep-separated; first wins) then the shipped one."""
-    extra = [Path(p).expanduser() for p in os.environ.get(ENV_VAR, "").split(os.pathsep) if p]
-    return [*extra, shipped_arenas_dir()]
-
-
-def list_arenas() -> list[ArenaInfo]:
-    """Arenas found on the search path, by name (an earlier folder shadows a later one)."""
-    found: dict[str, ArenaInfo] = {}
-    for d in arena_search_dirs():
-        if not d.is_dir():
-            continue
-        for sub in sorted(d.iterdir()):
-            scn = sub / SCENARIO_FILE
-            if sub.name in found or not scn.is_file():
-                continue
-            description = ""
-            try:
-                doc, _ = load_yaml_mapping(scn)
-                description = str(doc.get("description", "") or "")
-            except ArenaError:
-                description = "(unreadable scenario.yaml)"
-            found[sub.name] = ArenaInfo(sub.name, sub, " ".join(description.split()))
-    return sorted(found.values(), key=lambda a: a.name)
 
 
 def _resolve(name_or_path: str | Path) -> Path:
@@ -232,6 +196,8 @@ def _clearance_field(solid: BoolArray, res: float) -> npt.NDArray[np.float64]:
     """Distance (m) from each cell centre to the nearest solid cell centre (0 on solid)."""
     if not solid.any():
         return np.full(solid.shape, np.inf)
+    from scipy import ndimage  # lazy: `ocu-sim arenas` must not pay for scipy's import
+
     return np.asarray(ndimage.distance_transform_edt(~solid), dtype=np.float64) * res
 
 
@@ -360,6 +326,8 @@ def _geometry_errors(arena: Arena, robot_radius: float) -> list[ArenaError]:
     for which, occ in (("static map", static), ("world", world)):
         solid = _solid(occ, scn.unknown_is_solid)
         traversable = _clearance_field(solid, occ.resolution) > robot_radius
+        from scipy import ndimage
+
         labels, _ = ndimage.label(traversable, structure=np.ones((3, 3), dtype=bool))
         for i, (a, b) in enumerate(legs):
             if not (placed_ok.get(a, False) and placed_ok.get(b, False)):

@@ -9,9 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from ocu_server.experiment.cli import StudyCliError, handle_user_errors
+from ocu_server.cli import seed_arg
+from ocu_server.experiment.cli import StudyCliError, db_path, existing_db, handle_user_errors
 
 __all__ = ["add_analysis_commands"]
 
@@ -21,17 +25,55 @@ def _db_arg(p: argparse.ArgumentParser) -> None:
                    help="experiment database (default: the user data dir, ocu-sim.sqlite3)")
 
 
-def _db_path(args: argparse.Namespace) -> Path:
-    from ocu_server.experiment.store import default_db_path
+# Defaults of ``fit`` (stated assumptions: the paper did not publish its window and penalty,
+# EMICS.md): a prediction counts for an operator switch within 5 s of it (the revert window of
+# the conflict-for-control metric), and a prediction near no operator switch costs as much as
+# a missed switch.
+FIT_WINDOW_S = 5.0
+FIT_PENALTY_S = 5.0
 
-    return Path(args.db).expanduser() if args.db else default_db_path()
 
+def _batch_definition(args: argparse.Namespace) -> Any:
+    """The study a batch runs, validated before anything is written: a YAML file, or the name
+    of a study already in the database (``study create`` then ``batch --study NAME``)."""
+    from ocu_server.experiment.store import Store
+    from ocu_server.experiment.study import StudyDefinition, check_study_arenas, load_study
+
+    source = Path(args.study).expanduser()
+    db = db_path(args)
+    stored = None
+    if db.is_file():
+        with Store(db) as store:
+            names = {s.name: s.definition for s in store.list_studies()}
+    else:
+        names = {}
+    if source.is_file() or source.suffix in (".yaml", ".yml") or "/" in args.study:
+        definition = load_study(source)
+        stored = names.get(definition.name)
+    elif args.study in names:
+        definition = stored = names[args.study]
+    else:
+        known = ", ".join(sorted(names)) or "none"
+        raise StudyCliError(f"--study {args.study!r}: no such file, and no study of that name "
+                            f"in {db} (stored studies: {known})")
+    if args.seed is not None:
+        definition = StudyDefinition.model_validate({**definition.model_dump(),
+                                                     "seed": args.seed})
+    if stored is not None and stored != definition:
+        why = (f"its seed is {stored.seed}, not {definition.seed}"
+               if stored.model_copy(update={"seed": definition.seed}) == definition
+               else "its definition differs from the file's")
+        raise StudyCliError(
+            f"study {definition.name!r} already exists in {db} and {why}; continue it with "
+            f"'ocu-sim batch --study {definition.name}' (stored definition and seed), or use "
+            "another --db or study name")
+    check_study_arenas(definition)
+    return definition
 
 
 
 def _cmd_batch(args: argparse.Namespace) -> int:
     from ocu_server.experiment.batch import ProgressBar, run_batch
-    from ocu_server.experiment.study import load_study
     from ocu_server.trial.runner import OPERATOR_KINDS
 
     if args.participants < 1:
@@ -41,10 +83,10 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     if args.operator not in OPERATOR_KINDS:
         raise StudyCliError(f"unknown operator {args.operator!r}; choose one of "
                             f"{', '.join(OPERATOR_KINDS)}")
-    definition = load_study(args.study)
+    definition = _batch_definition(args)  # everything checked before the database is touched
     bar = None if args.no_progress else ProgressBar(args.participants, "batch")
     try:
-        res = run_batch(_db_path(args), definition, args.participants, seed=args.seed,
+        res = run_batch(db_path(args), definition, args.participants, seed=None,
                         workers=args.workers, operator=args.operator, prefix=args.prefix,
                         progress=bar)
     finally:
@@ -58,69 +100,122 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.metric_labels import task_metrics
     from ocu_server.experiment.metrics import analysis_records, study_metrics
     from ocu_server.experiment.report import analyze_to_dir
     from ocu_server.experiment.store import Store
 
-    with Store(_db_path(args)) as store:
+    with Store(existing_db(args)) as store:
         store.get_study(args.study)
         records = analysis_records(study_metrics(store, args.study),
                                    include_baseline=not args.no_baseline)
     if not records:
         raise StudyCliError(f"study {args.study!r} has no completed trials to analyse")
+    known = {r["metric"] for r in records}
     metrics = None
     if args.metrics:
         metrics = [m for part in args.metrics for m in part.split(",") if m]
-        known = {r["metric"] for r in records}
         bad = [m for m in metrics if m not in known]
         if bad:
             raise StudyCliError(f"no data for metric(s) {', '.join(bad)}; known: "
                                 f"{', '.join(sorted(known))}")
-    out = Path(args.out) if args.out else Path(f"analysis_{args.study}")
-    _, paths = analyze_to_dir(records, out, metrics=metrics, title=f"Study {args.study}")
+    # The baseline (the secondary task alone, no driving) is compared on the secondary-task
+    # metrics only; every other metric over the drive conditions.
+    conditions = list(dict.fromkeys(r["condition"] for r in records))
+    drive = [c for c in conditions if c != "baseline"]
+    tasks = task_metrics()
+    per: dict[str, Sequence[str]] = (
+        {m: drive for m in known if m not in tasks} if "baseline" in conditions else {})
+    if len(drive) < 2 and per:
+        raise StudyCliError(f"study {args.study!r} has fewer than 2 drive conditions with "
+                            "completed trials: nothing to compare")
+    out = Path(args.out).expanduser() if args.out else Path(f"analysis_{args.study}")
+    _, paths = analyze_to_dir(records, out, metrics=metrics, title=f"Study {args.study}",
+                              metric_conditions=per)
     for key in sorted(paths):
         print(paths[key])
     return 0
 
 
+def _fit_out(args: argparse.Namespace) -> tuple[Path, Path]:
+    """(heat map PNG, JSON result) of ``fit --out``: a folder (default ``fit_<STUDY>``) gets
+    ``fit_heatmap.png`` and ``fit.json``; a name ending in .png is the heat map itself."""
+    out = Path(args.out).expanduser() if args.out else Path(f"fit_{args.study}")
+    if out.suffix.lower() == ".png":
+        return out, out.with_suffix(".json")
+    if out.exists() and not out.is_dir():
+        raise StudyCliError(f"--out {out}: exists and is not a folder")
+    return out / "fit_heatmap.png", out / "fit.json"
+
+
+def _check_grid(grid: dict[str, list[float]], switcher: str) -> None:
+    """Grid names must be numeric parameters of the chosen switcher (checked before any work)."""
+    from ocu_server.switching.config import EmicsConfig, ThresholdConfig
+
+    models: dict[str, type[EmicsConfig] | type[ThresholdConfig]] = {
+        "fuzzy": EmicsConfig, "threshold": ThresholdConfig}
+    fields = models[switcher].model_fields
+    numeric = sorted(n for n, f in fields.items()
+                     if f.annotation in (float, int, float | None, int | None))
+    for name in grid:
+        if name not in fields or name not in numeric:
+            other = [k for k, m in models.items() if k != switcher and name in m.model_fields]
+            hint = f"; {name!r} is a parameter of --switcher {other[0]}" if other else ""
+            raise StudyCliError(f"--grid: the {switcher} switcher has no numeric parameter "
+                                f"{name!r} (it has {', '.join(numeric)}){hint}")
+
+
 def _cmd_fit(args: argparse.Namespace) -> int:
     from ocu_server.experiment.executor import default_executor
-    from ocu_server.experiment.fit import fit_study, parse_grid, write_heatmap
+    from ocu_server.experiment.fit import fit_study, parse_grid
+    from ocu_server.experiment.plots import save_fit_heatmap
     from ocu_server.experiment.store import Store
 
-    if not args.window > 0:
-        raise StudyCliError(f"--window must be > 0 s, got {args.window}")
-    if args.penalty < 0:
-        raise StudyCliError(f"--penalty must be >= 0, got {args.penalty}")
+    if not (args.window > 0 and math.isfinite(args.window)):
+        raise StudyCliError(f"--window must be a finite number > 0 s, got {args.window}")
+    if not (args.penalty >= 0 and math.isfinite(args.penalty)):
+        raise StudyCliError(f"--penalty must be a finite number >= 0 s, got {args.penalty}")
+    if args.workers < 1:
+        raise StudyCliError(f"--workers must be >= 1, got {args.workers}")
     grid = parse_grid(args.grid)
     if len(grid) > 2:
         raise StudyCliError("--grid takes one or two parameters (a heat map is 2-D)")
+    _check_grid(grid, args.switcher)
+    png, js = _fit_out(args)
+    db = existing_db(args)
+    with Store(db) as store:
+        store.get_study(args.study)
     ex = default_executor(args.workers)
     try:
-        with Store(_db_path(args)) as store:
+        with Store(db) as store:
             res = fit_study(store, args.study, grid, args.window, args.penalty,
                             args.switcher, ex)
     finally:
         ex.close()
-    out = Path(args.out) if args.out else Path(f"fit_{args.study}.png")
-    write_heatmap(res, out, f"{args.study} {args.switcher} fit")
+    save_fit_heatmap(res, png, study=args.study, switcher=args.switcher, window_s=args.window,
+                     penalty_s=args.penalty)
+    doc = {"study": args.study, "switcher": args.switcher, "window_s": args.window,
+           "penalty_s": args.penalty, "grid": grid, "best": res.best, "cost": res.best_cost,
+           "trials": res.trials, "heatmap": str(png)}
+    js.write_text(json.dumps(doc, indent=2) + "\n")
     best = ", ".join(f"{k}={v:g}" for k, v in res.best.items())
     if args.json:
-        print(json.dumps({"best": res.best, "cost": res.best_cost, "trials": res.trials,
-                          "heatmap": str(out)}))
+        print(json.dumps(doc))
     else:
         print(f"best {best}: cost {res.best_cost:.3f} s over {res.trials} HI trial(s); "
-              f"heat map {out}")
+              f"heat map {png}, result {js}")
     return 0
 
 
 def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``batch``, ``analyze`` and ``fit`` to the ``ocu-sim`` subcommands."""
     b = sub.add_parser("batch", help="run a study with simulated participants, in parallel")
-    b.add_argument("--study", required=True, metavar="FILE.yaml", help="study definition")
+    b.add_argument("--study", required=True, metavar="FILE.yaml|NAME",
+                   help="study definition file, or the name of a study already in --db "
+                        "(e.g. made by 'study create')")
     b.add_argument("--participants", type=int, required=True, metavar="N")
     b.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes")
-    b.add_argument("--seed", type=int, default=None, metavar="S",
+    b.add_argument("--seed", type=seed_arg, default=None, metavar="S",
                    help="study seed (trials and population draws; default: the file's)")
     b.add_argument("--operator", default="human", help="simulated operator model")
     b.add_argument("--prefix", default="SIM", help="participant code prefix")
@@ -132,20 +227,27 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
     a.add_argument("--metrics", nargs="+", default=None, metavar="METRIC",
                    help="metrics to analyse (space- or comma-separated; default: all)")
     a.add_argument("--out", default=None, metavar="DIR", help="default: analysis_<STUDY>")
-    a.add_argument("--no-baseline", action="store_true", help="leave out baseline trials")
+    a.add_argument("--no-baseline", action="store_true",
+                   help="leave out the baseline trials (by default they are compared on the "
+                        "secondary-task metrics only)")
     _db_arg(a)
     a.set_defaults(func=handle_user_errors(_cmd_analyze))
     f = sub.add_parser("fit", help="fit switcher parameters to the operators' HI switches")
     f.add_argument("study")
     f.add_argument("--grid", required=True,
                    help="e.g. alpha=0.02:0.1:0.01,threshold=0.05:0.09:0.005 (stop included)")
-    f.add_argument("--window", type=float, required=True, metavar="S",
-                   help="match window around an operator switch (s)")
-    f.add_argument("--penalty", type=float, required=True, metavar="P",
-                   help="cost of a prediction outside every window (s)")
-    f.add_argument("--switcher", choices=["fuzzy", "threshold"], default="fuzzy")
-    f.add_argument("--workers", type=int, default=1, metavar="W")
-    f.add_argument("--out", default=None, metavar="FILE.png", help="default: fit_<STUDY>.png")
+    f.add_argument("--window", type=float, default=FIT_WINDOW_S, metavar="S",
+                   help="a predicted switch within S seconds of an operator's switch is "
+                        f"matched to it (default {FIT_WINDOW_S:g})")
+    f.add_argument("--penalty", type=float, default=FIT_PENALTY_S, metavar="P",
+                   help="cost (s) of a predicted switch farther than the window from every "
+                        f"operator switch (default {FIT_PENALTY_S:g})")
+    f.add_argument("--switcher", choices=["fuzzy", "threshold"], default="fuzzy",
+                   help="switcher to fit (default fuzzy; the paper fitted threshold)")
+    f.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes")
+    f.add_argument("--out", default=None, metavar="DIR",
+                   help="folder for fit_heatmap.png and fit.json (default fit_<STUDY>); a "
+                        "name ending in .png is the heat map itself")
     f.add_argument("--json", action="store_true")
     _db_arg(f)
     f.set_defaults(func=handle_user_errors(_cmd_fit))

@@ -31,12 +31,30 @@ def _db_arg(p: argparse.ArgumentParser) -> None:
                    help="experiment database (default: the user data dir, ocu-sim.sqlite3)")
 
 
+def db_path(args: argparse.Namespace) -> Path:
+    """The ``--db`` path (``~`` expanded) or the default database."""
+    from ocu_server.experiment.store import default_db_path
+
+    return Path(args.db).expanduser() if args.db else default_db_path()
+
+
+def existing_db(args: argparse.Namespace) -> Path:
+    """The database of a command that reads or adds to an existing study: refused when the file
+    does not exist (no folder or empty database is created by a mistyped ``--db``)."""
+    path = db_path(args)
+    if not path.is_file():
+        raise StudyCliError(f"no experiment database at {path} (create a study first: "
+                            "'ocu-sim study create FILE.yaml' or 'ocu-sim batch'; or give --db)")
+    return path
+
+
 @contextmanager
-def _store(args: argparse.Namespace) -> Iterator[Any]:
+def _store(args: argparse.Namespace, must_exist: bool = True) -> Iterator[Any]:
     from ocu_server.experiment.store import Store
 
+    path = existing_db(args) if must_exist else db_path(args)
     try:
-        store = Store(args.db)
+        store = Store(path)
     except StudyError as exc:
         raise StudyCliError(exc.message) from exc
     try:
@@ -57,15 +75,19 @@ def handle_user_errors(fn: Callable[[argparse.Namespace], int]
             raise StudyCliError(exc.message) from exc
         except ValueError as exc:
             raise StudyCliError(" ".join(str(exc).split())) from exc
+        except OSError as exc:  # e.g. an --out that is a file, a folder without permission
+            where = f"{exc.filename}: " if exc.filename else ""
+            raise StudyCliError(f"{where}{exc.strerror or exc}") from exc
     return run
 
 
 # -- commands -------------------------------------------------------------------------------
 def _cmd_create(args: argparse.Namespace) -> int:
-    from ocu_server.experiment.study import load_study
+    from ocu_server.experiment.study import check_study_arenas, load_study
 
     definition = load_study(args.file)
-    with _store(args) as store:
+    check_study_arenas(definition)
+    with _store(args, must_exist=False) as store:
         rec = store.create_study(definition)
         print(f"created study {rec.name!r} (id {rec.id}) in {store.path}: "
               f"{len(definition.conditions)} conditions, design {definition.design}")
@@ -126,15 +148,20 @@ def _cmd_metrics(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from ocu_server.experiment.export import export_study
 
+    out = Path(args.out).expanduser()
+    if out.exists() and not out.is_dir():
+        raise StudyCliError(f"--out {out}: exists and is not a folder (export writes one file "
+                            "per table into a folder)")
     with _store(args) as store:
-        files = export_study(store, args.study, Path(args.out), args.format)
+        store.get_study(args.study)
+        files = export_study(store, args.study, out, args.format)
         if args.mcap:
             from ocu_server.experiment.mcap_export import export_trial_mcap
 
             for t in store.list_trials(args.study):
                 if t.status != "planned":
                     name = f"{args.study}_{t.participant}_{t.order_index:02d}_{t.condition}"
-                    files.append(export_trial_mcap(store, t.id, Path(args.out) / "mcap"
+                    files.append(export_trial_mcap(store, t.id, out / "mcap"
                                                    / f"{name}_a{t.attempt}.mcap"))
     for f in files:
         print(f)
@@ -150,7 +177,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from ocu_server.trial.runner import OPERATOR_KINDS, make_operator
 
     if args.operator not in OPERATOR_KINDS:
-        raise StudyCliError(f"unknown operator {args.operator!r}")
+        raise StudyCliError(f"unknown operator {args.operator!r}; choose one of "
+                            f"{', '.join(OPERATOR_KINDS)}")
+    if args.participants < 1:
+        raise StudyCliError(f"--participants must be >= 1, got {args.participants}")
     with _store(args) as store:
         st = store.get_study(args.study)
         have = {p.code for p in store.list_participants(st.name)}
@@ -190,9 +220,11 @@ def add_study_commands(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     st.set_defaults(func=handle_user_errors(_cmd_status))
     rn = ss.add_parser("run", help="run a study headless with simulated participants")
     rn.add_argument("study")
-    rn.add_argument("--participants", type=int, default=1)
-    rn.add_argument("--prefix", default="SIM")
-    rn.add_argument("--operator", default="delegating")
+    rn.add_argument("--participants", type=int, default=1, metavar="N",
+                    help="simulated participants (default 1)")
+    rn.add_argument("--prefix", default="SIM", help="participant code prefix (default SIM)")
+    rn.add_argument("--operator", default="delegating",
+                    help="simulated operator model (default delegating)")
     _db_arg(rn)
     rn.set_defaults(func=handle_user_errors(_cmd_run))
     m = sub.add_parser("metrics", help="per-trial metrics of a study as a table")

@@ -87,10 +87,21 @@ def anova_cell(a: RMAnova, effect_size: EffectSize = "np2") -> str:
     return s + " (GG)" if a.corrected else s
 
 
-def mean_sd_cells(m: MetricAnalysis) -> list[str]:
-    """``mean (SD)`` per condition."""
+def mean_sd_cells(m: MetricAnalysis, conditions: Sequence[str] | None = None) -> list[str]:
+    """``mean (SD)`` per condition (of ``conditions``, default the metric's own; ``—`` where
+    the metric is not compared in a condition, e.g. drive metrics in the baseline)."""
     ref = max((abs(d.mean) for d in m.descriptives if math.isfinite(d.mean)), default=0.0)
-    return [f"{fmt_value(d.mean, ref)} ({fmt_value(d.sd, ref)})" for d in m.descriptives]
+    by = {d.condition: d for d in m.descriptives}
+    out = []
+    for c in (m.conditions if conditions is None else conditions):
+        d = by.get(c)
+        out.append("—" if d is None else f"{fmt_value(d.mean, ref)} ({fmt_value(d.sd, ref)})")
+    return out
+
+
+def fmt_chi2(x: float) -> str:
+    """Mauchly's chi²; ``not estimable`` when W is 0 (singular covariance: chi² = inf)."""
+    return f"{x:.2f}" if math.isfinite(x) else "not estimable"
 
 
 KNOWN_LABELS = {"nasa_tlx": "NASA-TLX", "tlx": "NASA-TLX", "loa_switches": "LOA switches",
@@ -98,14 +109,18 @@ KNOWN_LABELS = {"nasa_tlx": "NASA-TLX", "tlx": "NASA-TLX", "loa_switches": "LOA 
 
 
 def metric_label(metric: str, labels: dict[str, str] | None = None) -> str:
-    """Axis/caption label: ``labels[metric]``, a known one (``nasa_tlx`` -> ``NASA-TLX``), or
-    the name humanised (``completion_time`` -> ``Completion time``)."""
+    """Axis/caption label: ``labels[metric]``, the metric table's
+    (:mod:`~ocu_server.experiment.metric_labels`, ``completion_time_s`` -> ``Completion
+    time``), a known one (``nasa_tlx`` -> ``NASA-TLX``), or the name humanised."""
+    from ocu_server.experiment.metric_labels import METRIC_INFO, metric_info
+
     if labels and metric in labels:
         return labels[metric]
+    if metric in METRIC_INFO:
+        return METRIC_INFO[metric].label
     if metric in KNOWN_LABELS:
         return KNOWN_LABELS[metric]
-    s = metric.replace("_", " ").strip()
-    return s[:1].upper() + s[1:]
+    return metric_info(metric).label
 
 
 @dataclass(frozen=True)
@@ -128,10 +143,11 @@ def tables(analysis: StudyAnalysis, effect_size: EffectSize = "np2") -> list[Tab
     for m in analysis.metrics:
         a = m.anova
         main.append((m.metric, str(len(m.participants)),
-                     anova_cell(a, effect_size) if a else f"n/a ({m.error})", *mean_sd_cells(m)))
+                     anova_cell(a, effect_size) if a else f"n/a ({m.error})",
+                     *mean_sd_cells(m, conds)))
         if a is not None:
             s = a.sphericity
-            spher.append((m.metric, fmt_unit(s.w, 3), f"{s.chi2:.2f}", str(s.df), fmt_p_cell(s.p),
+            spher.append((m.metric, fmt_unit(s.w, 3), fmt_chi2(s.chi2), str(s.df), fmt_p_cell(s.p),
                           fmt_unit(s.eps_gg, 3), fmt_unit(s.eps_hf, 3),
                           "GG" if a.corrected else "none"))
         ref = max((abs(d.mean) for d in m.descriptives if math.isfinite(d.mean)), default=0.0)
@@ -150,8 +166,12 @@ def tables(analysis: StudyAnalysis, effect_size: EffectSize = "np2") -> list[Tab
               "Greenhouse–Geisser corrected because Mauchly's test was significant (p < .05)."),
         Table("Sphericity (Mauchly)", ("Metric", "W", "χ²", "df", "p", "ε GG", "ε HF",
                                        "correction"), tuple(spher),
-              "With two conditions sphericity holds trivially (W = 1, ε = 1)."
-              if len(conds) == 2 else ""),
+              ("With two conditions sphericity holds trivially (W = 1, ε = 1). "
+               if len(conds) == 2 else "")
+              + ("χ² not estimable: W = 0 (the differences between conditions are linearly "
+                 "dependent, e.g. a metric constant in a condition)."
+                 if any(not math.isfinite(m.anova.sphericity.chi2)
+                        for m in analysis.metrics if m.anova is not None) else "")),
         Table("Pairwise comparisons (Fisher LSD, unadjusted paired t-tests)",
               ("Metric", "Pair", "Mean diff.", "SE", "t", "p", "95 % CI", "dz", ""),
               tuple(pair_rows), "*** p < .001, ** p < .01, * p < .05, ns not significant."),
@@ -208,7 +228,8 @@ figure{margin:0}figcaption{font-size:.85em;text-align:center}img{width:380px}"""
 
 def render_html(analysis: StudyAnalysis, plots: dict[str, bytes | str] | None = None,
                 title: str = "Study analysis", effect_size: EffectSize = "np2",
-                labels: dict[str, str] | None = None) -> str:
+                labels: dict[str, str] | None = None,
+                not_plotted: dict[str, str] | None = None) -> str:
     """The HTML report. ``plots`` maps metric -> PNG bytes (embedded as a data URI) or a
     relative file name (linked)."""
     e = html.escape
@@ -229,8 +250,13 @@ def render_html(analysis: StudyAnalysis, plots: dict[str, bytes | str] | None = 
             parts.append(f'<figure id="plot-{e(m.metric)}"><img src="{uri}" '
                          f'alt="{e(m.metric)}"><figcaption>{e(metric_label(m.metric, labels))}'
                          "</figcaption></figure>")
-        parts.append("</div>\n<p class=\"note\">Violin: distribution; dots: participants; "
-                     "black: mean ± standard error; brackets: Fisher LSD pairwise tests.</p>")
+        parts.append("</div>\n<p class=\"note\">Violin: distribution; dots: participants "
+                     "(dot plots for small counts, bars of the proportion for yes/no "
+                     "metrics); black diamonds and error bars: mean ± 1 standard error of the "
+                     "mean across participants; brackets: Fisher LSD pairwise tests.</p>")
+    if not_plotted:
+        parts.append("<p class=\"note\">Not plotted: " + e("; ".join(
+            f"{k} ({v})" for k, v in not_plotted.items())) + ".</p>\n")
     parts.extend(html_table(t) for t in ts[1:])
     parts.append("</body></html>\n")
     return "".join(parts)
@@ -247,7 +273,7 @@ def write_report(analysis: StudyAnalysis, out_dir: str | Path, *, title: str = "
     """
     import numpy as np
 
-    from ocu_server.experiment.plots import save_metric_plot
+    from ocu_server.experiment.plots import condition_colours, is_constant, save_metric_plot
 
     out = Path(out_dir)
     (out / "plots").mkdir(parents=True, exist_ok=True)
@@ -261,17 +287,24 @@ def write_report(analysis: StudyAnalysis, out_dir: str | Path, *, title: str = "
     paths["json"].write_text(analysis.to_json() + "\n")
     rng = np.random.default_rng(seed)
     pngs: dict[str, bytes | str] = {}
+    colours = condition_colours(analysis.conditions)  # one colour per condition everywhere
+    skipped: dict[str, str] = {}
     for m in analysis.metrics:
         if not m.participants:
+            skipped[m.metric] = "no complete participants"
+            continue
+        if is_constant(m):
+            v = m.values[0][0] if m.values and m.values[0] else float("nan")
+            skipped[m.metric] = f"the same value {v:g} in every trial"
             continue
         files = save_metric_plot(m, out / "plots" / _safe(m.metric), rng=rng, formats=formats,
                                  unit=(units or {}).get(m.metric, ""),
-                                 label=(labels or {}).get(m.metric))
+                                 label=(labels or {}).get(m.metric), colours=colours)
         for f in files:
             paths[f"plot_{m.metric}_{f.suffix[1:]}"] = f
             if f.suffix == ".png":
                 pngs[m.metric] = f.read_bytes()
-    paths["html"].write_text(render_html(analysis, pngs, title, effect_size, labels))
+    paths["html"].write_text(render_html(analysis, pngs, title, effect_size, labels, skipped))
     return paths
 
 
@@ -279,11 +312,15 @@ def analyze_to_dir(source: Any, out_dir: str | Path, *, metrics: Sequence[str] |
                    conditions: Sequence[str] | None = None,
                    correlations: Sequence[tuple[str, str]] = (), seed: int = 0,
                    title: str = "Study analysis", units: dict[str, str] | None = None,
-                   labels: dict[str, str] | None = None) -> tuple[StudyAnalysis, dict[str, Path]]:
+                   labels: dict[str, str] | None = None,
+                   metric_conditions: dict[str, Sequence[str]] | None = None
+                   ) -> tuple[StudyAnalysis, dict[str, Path]]:
     """One call for ``ocu-sim analyze``: ``source`` is a long CSV path, a record list or a
-    long DataFrame; runs :func:`analyze` and :func:`write_report`."""
+    long DataFrame; runs :func:`analyze` (``metric_conditions``: see there) and
+    :func:`write_report`."""
     data = load_records_csv(source) if isinstance(source, str | Path) else source
-    analysis = analyze(data, metrics, conditions, correlations=correlations)
+    analysis = analyze(data, metrics, conditions, correlations=correlations,
+                       metric_conditions=metric_conditions)
     return analysis, write_report(analysis, out_dir, title=title, seed=seed, units=units,
                                   labels=labels)
 

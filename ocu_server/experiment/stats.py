@@ -73,11 +73,15 @@ class LongTable:
     values: FloatArray
     n_duplicates: int = 0
 
-    def wide(self, metric: str) -> tuple[FloatArray, tuple[str, ...], tuple[str, ...]]:
-        """Complete-case (n, k) matrix of ``metric``; kept and dropped participants."""
+    def wide(self, metric: str, conditions: Sequence[str] | None = None
+             ) -> tuple[FloatArray, tuple[str, ...], tuple[str, ...]]:
+        """Complete-case (n, k) matrix of ``metric`` over ``conditions`` (default all, in the
+        table's order); kept and dropped participants."""
         if metric not in self.metrics:
             raise StatsError(f"unknown metric {metric!r}; have {list(self.metrics)}")
         y = self.values[self.metrics.index(metric)]
+        if conditions is not None:
+            y = y[:, [self.conditions.index(c) for c in conditions]]
         present = ~np.isnan(y)
         any_value = present.any(axis=1)
         complete = present.all(axis=1)
@@ -646,10 +650,13 @@ def _clean(obj: Any) -> Any:
 
 
 def analyze_metric(table: LongTable, metric: str, alpha: float = 0.05,
-                   error_term: ErrorTerm = "paired") -> MetricAnalysis:
-    """ANOVA, pairwise LSD tests, paired t-test (k = 2) and descriptives of one metric."""
-    y, kept, dropped = table.wide(metric)
-    conds = table.conditions
+                   error_term: ErrorTerm = "paired",
+                   conditions: Sequence[str] | None = None) -> MetricAnalysis:
+    """ANOVA, pairwise LSD tests, paired t-test (k = 2) and descriptives of one metric, over
+    ``conditions`` (default: all of the table's)."""
+    conds = table.conditions if conditions is None else tuple(
+        c for c in table.conditions if c in set(conditions))
+    y, kept, dropped = table.wide(metric, conds)
     notes: list[str] = []
     if dropped:
         notes.append(f"dropped {len(dropped)} participant(s) with missing conditions: "
@@ -691,9 +698,13 @@ def correlate(table: LongTable, a: str, b: str, condition: str | None = None) ->
 def analyze(records: Any, metrics: Sequence[str] | None = None,
             conditions: Sequence[str] | None = None, *,
             correlations: Iterable[tuple[str, str]] = (), per_condition: bool = True,
-            alpha: float = 0.05, error_term: ErrorTerm = "paired") -> StudyAnalysis:
+            alpha: float = 0.05, error_term: ErrorTerm = "paired",
+            metric_conditions: Mapping[str, Sequence[str]] | None = None) -> StudyAnalysis:
     """Analyse a study (records or a long DataFrame) metric by metric.
 
+    ``metric_conditions``: metric -> the conditions it is compared over (e.g. the drive
+    conditions only, leaving the task-only baseline to the secondary-task metrics); metrics
+    not in it use every condition.
     ``correlations``: metric pairs to correlate (pooled, plus within each condition if
     ``per_condition``). Undefined tests do not abort the study: the metric gets ``error``.
     """
@@ -708,7 +719,13 @@ def analyze(records: Any, metrics: Sequence[str] | None = None,
     if table.n_duplicates:
         notes.append(f"{table.n_duplicates} duplicate record(s) averaged per "
                      "(participant, condition, metric)")
-    results = tuple(analyze_metric(table, m, alpha, error_term) for m in table.metrics)
+    per = metric_conditions or {}
+    for m, cs in per.items():
+        unknown = [c for c in cs if c not in table.conditions]
+        if m in table.metrics and unknown:
+            raise StatsError(f"metric {m!r}: unknown condition(s) {unknown}")
+    results = tuple(analyze_metric(table, m, alpha, error_term, per.get(m))
+                    for m in table.metrics)
     cors: list[Correlation] = []
     for a, b in correlations:
         for cond in (None, *(table.conditions if per_condition else ())):

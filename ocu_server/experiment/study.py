@@ -29,6 +29,7 @@ __all__ = [
     "Training",
     "assign_order",
     "check_participant_code",
+    "check_study_arenas",
     "load_study",
     "order_table",
     "williams_rows",
@@ -125,29 +126,76 @@ class StudyDefinition(_Model):
 
 
 def load_study(path: str | Path) -> StudyDefinition:
-    """Read and validate a study YAML file; every problem is a one-line ``StudyError``."""
+    """Read and validate a study YAML file; every problem is a one-line ``StudyError`` that
+    reads like an arena error: ``file: field: reason (line N)``."""
+    from ocu_server.arena.errors import ArenaError
+    from ocu_server.arena.yamlio import load_yaml_mapping
+
     p = Path(path)
+    if not p.is_file():
+        raise StudyError("bad_study", f"{p}: file: cannot read: "
+                         + ("is a folder" if p.is_dir() else "no such file"))
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise StudyError("bad_study", f"{p}: cannot read: {exc.strerror or exc}") from exc
-    except yaml.YAMLError as exc:
-        raise StudyError("bad_study", f"{p}: not valid YAML: "
-                         f"{' '.join(str(exc).split())}") from exc
-    if not isinstance(doc, dict):
-        raise StudyError("bad_study", f"{p}: the top level must be a mapping")
-    return parse_study(doc, source=str(p))
+        doc, node = load_yaml_mapping(p)  # duplicate keys refused, errors with line numbers
+    except ArenaError as exc:
+        raise StudyError("bad_study", str(exc)) from None
+    return parse_study(doc, source=str(p), node=node)
 
 
-def parse_study(doc: object, source: str = "study") -> StudyDefinition:
-    """Validate a parsed study document (dict)."""
+def parse_study(doc: object, source: str = "study", node: yaml.Node | None = None
+                ) -> StudyDefinition:
+    """Validate a parsed study document (dict); ``node`` (the composed YAML) adds line numbers
+    to the error."""
     try:
         return StudyDefinition.model_validate(doc)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(x) for x in err["loc"]) or "(top)"
-        more = f" (+{len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
-        raise StudyError("bad_study", f"{source}: {loc}: {err['msg']}{more}") from exc
+        raise StudyError("bad_study", _error_text(source, exc, node)) from None
+
+
+def _error_text(source: str, exc: ValidationError, node: yaml.Node | None) -> str:
+    """``file: conditions[1].mode: reason (line N) [+k more error(s)]``."""
+    from ocu_server.arena.yamlio import line_of
+
+    errors = exc.errors()
+    err = errors[0]
+    parts = [x for x in err["loc"] if not (isinstance(x, str) and x.startswith("function-"))]
+    field = ""
+    for x in parts:
+        field += f"[{x}]" if isinstance(x, int) else (f".{x}" if field else str(x))
+    kind = err.get("type", "")
+    if kind == "missing":
+        reason = "missing required field"
+        line = line_of(node, parts[:-1]) if len(parts) > 1 else None
+    else:
+        reason = ("unknown field (not allowed here)" if kind == "extra_forbidden"
+                  else str(err.get("msg", "invalid")).removeprefix("Value error, "))
+        line = line_of(node, parts) if parts else None
+    if line is not None:
+        reason += f" (line {line})"
+    if len(errors) > 1:
+        reason += f" [+{len(errors) - 1} more error(s)]"
+    return f"{source}: {field or 'study'}: {' '.join(reason.split())}"
+
+
+def check_study_arenas(definition: StudyDefinition) -> None:
+    """Load every arena the study uses (its own, the conditions', the training's), so that a
+    misspelt arena is refused when the study is created, not at trial 2 of a batch."""
+    from ocu_server.arena import ArenaError, load_arena
+
+    names = [("arena", definition.arena)]
+    names += [(f"conditions[{i}].arena", c.arena) for i, c in enumerate(definition.conditions)
+              if c.arena is not None]
+    if definition.training is not None:
+        names.append(("training.arena", definition.training.arena))
+    seen: set[str] = set()
+    for field, name in names:
+        if name in seen:
+            continue
+        seen.add(name)
+        try:
+            load_arena(name)
+        except ArenaError as exc:
+            raise StudyError("bad_study", f"study {definition.name!r}: {field}: {exc}") from None
 
 
 def check_participant_code(code: str) -> str:

@@ -19,6 +19,7 @@ from ocu_server.arena import Arena
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
 from ocu_server.nav.planning import PathPlanner
 from ocu_server.operators.base import route_goal, same_goal
+from ocu_server.operators.perception import PrivateMap
 from ocu_server.trial.types import Event, OperatorInput, TrialState
 
 
@@ -36,6 +37,17 @@ class DriverConfig(BaseModel):
     steering_noise: float = Field(0.08, ge=0.0, description="std of the steering error, rad/s")
     noise_tau_s: float = Field(1.0, gt=0.0, description="correlation time of steering error, s")
     replan_s: float = Field(1.0, gt=0.0, description="how often the driver re-reads the map, s")
+    # Bump recovery (stated assumption, as the human model's back-off in docs/operators.md): a
+    # driver who sees the robot pressed against something backs off for a moment, then follows
+    # the plan more closely (half the lookahead, 60 % speed) for a few seconds.
+    backoff_speed: float = Field(0.1, gt=0.0, le=0.4, description="back-off speed after a "
+                                                                  "bump, m/s")
+    backoff_s: float = Field(1.0, gt=0.0, description="back-off duration, s")
+    careful_s: float = Field(5.0, ge=0.0, description="careful driving after a bump, s")
+    reclick_s: float = Field(2.0, gt=0.0, description="a goal not shown (lost click) or "
+                             "aborted this long after the click is clicked again, s")
+    stuck_s: float = Field(0.5, gt=0.0, description="commanded but not moving this long while "
+                                                    "in contact = a bump, s")
 
 
 class ScriptedDriver:
@@ -49,13 +61,23 @@ class ScriptedDriver:
         self.rng = rng
         self.cfg = config if config is not None else DriverConfig()
         self.planner = PathPlanner(arena.static_map)
+        # what the driver learns by bumping into things the map does not show (see _recover)
+        self.private = PrivateMap(arena.static_map, view_range_m=0.8, view_half_angle=math.pi,
+                                  confirm_scans=1)
         self._seen: deque[TrialState] = deque()
         self._path: np.ndarray | None = None
         self._path_goal: Pose2D | None = None
         self._path_t = -1e9
         self._noise = 0.0
         self._goal_sent: Pose2D | None = None
+        self._goal_sent_t = -1e9
         self.driving = True
+        self._last_cmd = Twist2D(0.0, 0.0)
+        self._pressed_since: float | None = None   # in contact, commanding, not moving
+        self._backoff_until = -1e9
+        self._backoff_dir = -1.0                   # -1: reverse; +1: forward (rear bump)
+        self._careful_until = -1e9
+        self.bumps = 0                             # recoveries started (for tests and stats)
 
     # -- perception with a reaction delay ----------------------------------------------------
     def _perceive(self, state: TrialState) -> TrialState:
@@ -64,9 +86,39 @@ class ScriptedDriver:
             self._seen.popleft()
         return self._seen[0]
 
+    def _recover(self, state: TrialState) -> Twist2D | None:
+        """The back-off command while recovering from a bump, else None (see DriverConfig)."""
+        cfg = self.cfg
+        t = state.t
+        if t < self._backoff_until:
+            return Twist2D(self._backoff_dir * cfg.backoff_speed, 0.0)
+        moving = abs(state.velocity.v) > 0.02 or abs(state.velocity.w) > 0.05
+        commanding = abs(self._last_cmd.v) > 0.02 or abs(self._last_cmd.w) > 0.05
+        if not (state.in_contact and commanding and not moving):
+            self._pressed_since = None
+            return None
+        if self._pressed_since is None:
+            self._pressed_since = t
+        if t - self._pressed_since < cfg.stuck_s:
+            return None
+        # pressed against something: back away from the side that was pushing
+        self._backoff_dir = -1.0 if self._last_cmd.v >= 0.0 else 1.0
+        self._backoff_until = t + cfg.backoff_s
+        self._careful_until = self._backoff_until + cfg.careful_s
+        self._pressed_since = None
+        self._path = None  # re-read the map from where the robot ends up
+        self.bumps += 1
+        # the camera shows what the robot ran into: remember it when the map does not show it
+        if self.private.observe(state.scan, degraded=state.noise_active):
+            self.planner = PathPlanner(self.private.map)
+        return Twist2D(self._backoff_dir * cfg.backoff_speed, 0.0)
+
     def _steer(self, seen: TrialState, target: Pose2D, dt: float) -> Twist2D:
         cfg = self.cfg
         pose = seen.pose
+        careful = seen.t < self._careful_until
+        lookahead = cfg.lookahead_m * (0.5 if careful else 1.0)
+        speed = cfg.speed * (0.6 if careful else 1.0)
         if (self._path is None or not same_goal(self._path_goal, target)
                 or seen.t - self._path_t >= cfg.replan_s):
             self._path = self.planner.plan(pose.x, pose.y, target.x, target.y)
@@ -76,7 +128,7 @@ class ScriptedDriver:
             return Twist2D(0.0, 0.0)
         d = np.hypot(path[:, 0] - pose.x, path[:, 1] - pose.y)
         i0 = int(np.argmin(d))
-        ahead = np.nonzero(d[i0:] >= cfg.lookahead_m)[0]
+        ahead = np.nonzero(d[i0:] >= lookahead)[0]
         px, py = path[i0 + int(ahead[0])] if len(ahead) else path[-1]
         alpha = wrap_angle(math.atan2(py - pose.y, px - pose.x) - pose.theta)
         dist_goal = math.hypot(target.x - pose.x, target.y - pose.y)
@@ -86,8 +138,8 @@ class ScriptedDriver:
             self.rng.standard_normal())
         if abs(alpha) > cfg.turn_in_place_rad:
             return Twist2D(0.0, math.copysign(cfg.max_w, alpha))
-        v = cfg.speed * max(0.3, math.cos(alpha)) * min(1.0, 0.4 + dist_goal)
-        w = 2.0 * v * math.sin(alpha) / max(cfg.lookahead_m, 1e-6) + self._noise
+        v = speed * max(0.3, math.cos(alpha)) * min(1.0, 0.4 + dist_goal)
+        w = 2.0 * v * math.sin(alpha) / max(lookahead, 1e-6) + self._noise
         return Twist2D(v, max(-cfg.max_w, min(cfg.max_w, w)))
 
     def drive(self, state: TrialState) -> tuple[Twist2D, Pose2D | None]:
@@ -97,10 +149,22 @@ class ScriptedDriver:
         goal = None
         if target is not None and not same_goal(target, self._goal_sent):
             goal = self._goal_sent = target
+            self._goal_sent_t = state.t
+        elif (target is not None and state.t - self._goal_sent_t >= self.cfg.reclick_s
+              and (not same_goal(state.goal, target)
+                   or state.goal_status in ("aborted", "cancelled"))):
+            # the click was lost (weak comms) or the goal was given up: click it again
+            goal = target
+            self._goal_sent_t = state.t
         if target is None:
-            return Twist2D(0.0, 0.0), goal
+            self._last_cmd = Twist2D(0.0, 0.0)
+            return self._last_cmd, goal
         dt = 1.0 / 20.0 if len(self._seen) < 2 else max(self._seen[-1].t - self._seen[-2].t, 1e-3)
-        return self._steer(seen, target, dt), goal
+        cmd = self._recover(state) if state.loa == "teleoperation" else None
+        if cmd is None:
+            cmd = self._steer(seen, target, dt)
+        self._last_cmd = cmd
+        return cmd, goal
 
     def act(self, state: TrialState, events: list[Event]) -> OperatorInput:
         cmd, goal = self.drive(state)
