@@ -88,9 +88,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                   f"  loa={trial.loa.value}  collisions={trial.body.collisions}",
                   file=sys.stderr, flush=True)
 
-    result = run_trial(arena, config, operator, args.seed, max_time_s=args.max_time,
+    watch = _ExpertRotationWatch(operator)
+    result = run_trial(arena, config, watch, args.seed, max_time_s=args.max_time,
                        progress=progress)
     out: dict[str, Any] = dict(result.summary)
+    out["expert_rotating_in_place_s"] = round(watch.rotating_s, 3)
     if args.events:
         out["events"] = [e.to_dict() for e in result.events]
     if args.json:
@@ -98,6 +100,26 @@ def _cmd_run(args: argparse.Namespace) -> int:
     else:
         _print_summary(out)
     return 0
+
+
+class _ExpertRotationWatch:
+    """Wraps an operator; adds up the simulated time (s) in which the expert planner turned on
+    the spot (0 m/s asked) while the robot stood: EMICS's error is 0 then, so it cannot take
+    over a standing robot there (faithful to the original; see README)."""
+
+    def __init__(self, operator: Any) -> None:
+        self.operator = operator
+        self.name = operator.name
+        self.rotating_s = 0.0
+        self._t: float | None = None
+
+    def act(self, state: Any, events: Any) -> Any:
+        ex = state.expert_cmd
+        if (self._t is not None and ex is not None and abs(ex.v) < 0.005 and abs(ex.w) > 0.01
+                and abs(state.velocity.v) < 0.005):
+            self.rotating_s += state.t - self._t
+        self._t = state.t
+        return self.operator.act(state, events)
 
 
 def _print_summary(s: dict[str, Any]) -> None:
@@ -115,6 +137,10 @@ def _print_summary(s: dict[str, Any]) -> None:
           f"system {sw['system']})")
     tl = s["time_in_loa_s"]
     print("  time in LOA        " + ", ".join(f"{k} {v:.1f} s" for k, v in tl.items()))
+    rot = s.get("expert_rotating_in_place_s", 0.0)
+    if rot > 0 and s["mode"] in ("mi", "ri"):
+        print(f"  EMICS              expert rotating in place: error 0 for {rot:.1f} s "
+              "while the robot stood (EMICS cannot hand over then)")
     for e in s.get("events", []):
         print(f"  {e['t']:8.2f}  {e['type']}  "
               + json.dumps({k: v for k, v in e.items() if k not in ('t', 'type')}))

@@ -98,6 +98,23 @@ def _require_browser() -> None:
     pytest.skip(reason)
 
 
+class SystemBrowser:
+    """The launched Playwright ``Browser`` (every attribute is its), whose repr names the
+    executable really running: Playwright's own repr shows the bundled
+    ``~/.cache/ms-playwright/...`` path of a browser that is never used, and pytest prints
+    that repr in failure reports."""
+
+    def __init__(self, browser: Any, executable: str) -> None:
+        self._browser = browser
+        self.executable = executable
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._browser, name)
+
+    def __repr__(self) -> str:
+        return f"<Browser chromium {self._browser.version} executable={self.executable}>"
+
+
 @pytest.fixture(scope="session")
 def browser() -> Iterator[Any]:
     """The system Chromium, headless, through Playwright (one per test session)."""
@@ -108,10 +125,21 @@ def browser() -> Iterator[Any]:
     exe = str(CHROMIUM) if CHROMIUM.exists() else str(shutil.which("chromium"))
     b = pw.chromium.launch(executable_path=exe, args=CHROMIUM_ARGS, headless=True)
     try:
-        yield b
+        yield SystemBrowser(b, exe)
     finally:
         b.close()
         pw.stop()
+
+
+def wait_for_frame(page: Any, url_part: str, timeout_s: float = 30.0) -> Any:
+    """The page's frame whose URL contains ``url_part``, waiting (Playwright's
+    ``framenavigated`` event) until an iframe has attached and navigated there. With the sync
+    API no event is handled between the check and the wait, so none can be missed."""
+    for frame in page.frames:
+        if url_part in frame.url:
+            return frame
+    return page.wait_for_event("framenavigated", predicate=lambda f: url_part in f.url,
+                               timeout=timeout_s * 1000)
 
 
 @pytest.fixture(scope="session")

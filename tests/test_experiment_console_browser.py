@@ -10,7 +10,13 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_fixture import ARTIFACTS, INIT_SCRIPT, VIEWPORT, camera_off_route
+from browser_fixture import (
+    ARTIFACTS,
+    INIT_SCRIPT,
+    VIEWPORT,
+    camera_off_route,
+    wait_for_frame,
+)
 from server_fixture import LiveServer, test_settings
 
 from ocu_server.experiment.store import Store
@@ -79,7 +85,7 @@ def test_experiment_console_and_tlx_in_the_browser(browser: Any, exp_server: Liv
     sid = page.evaluate("window.__console.liveSession")
     tid = page.evaluate("window.__console.liveTrial")
     assert page.locator("#watch").get_attribute("src").endswith("role=observer")
-    watch = next(f for f in page.frames if "role=observer" in f.url)
+    watch = wait_for_frame(page, "role=observer")  # the iframe may not have attached yet
     watch.wait_for_function("window.__ocu && window.__ocu.hello !== null", timeout=30000)
     assert watch.evaluate("window.__ocu.role") == "observer"
     page.screenshot(path=str(ARTIFACTS / "experiment-console.png"))

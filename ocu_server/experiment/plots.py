@@ -185,7 +185,7 @@ def metric_figure(m: MetricAnalysis, rng: np.random.Generator, unit: str = "",
     ax.text(0.5, 1.02, sub, transform=ax.transAxes, ha="center", va="bottom", fontsize=8,
             color="0.3")
     caption = ERROR_BAR_CAPTION + (" (bars: % of participants)" if scale == "binary" else "")
-    fig.text(0.5, 0.0, caption, ha="center", va="bottom", fontsize=6, color="0.35", wrap=True)
+    fig.supxlabel(caption, fontsize=6, color="0.35")  # constrained layout keeps room for it
     return fig
 
 
@@ -223,7 +223,7 @@ def fit_heatmap_figure(result: FitResult, study: str = "", switcher: str = "",
         ax.plot(xs, cost, marker="o", color=PALETTE[0], linewidth=1.2, markersize=4)
         bx = result.best[result.names[0]]
         ax.plot([bx], [result.best_cost], marker="*", color=PALETTE[5], markersize=14,
-                markeredgecolor="black", zorder=5, label=f"best: {best_txt}")
+                markeredgecolor="black", zorder=5)
         ax.set_xlabel(result.names[0])
         ax.set_ylabel("Fit cost over all HI trials (s)")
         for side in ("top", "right"):
@@ -236,21 +236,21 @@ def fit_heatmap_figure(result: FitResult, study: str = "", switcher: str = "",
         bar.set_label("Fit cost over all HI trials (s; lower is better)")
         bx, by = result.best[result.names[1]], result.best[result.names[0]]
         ax.plot([bx], [by], marker="*", color="white", markersize=16, markeredgecolor="black",
-                markeredgewidth=1.0, linestyle="none", label=f"best: {best_txt}")
+                markeredgewidth=1.0, linestyle="none")
         ax.set_xlabel(result.names[1])
         ax.set_ylabel(result.names[0])
     else:
         raise ValueError("a heat map needs one or two grid parameters")
-    ax.legend(loc="upper right", fontsize=8, framealpha=0.9)
     what = f"{switcher} switcher" if switcher else "switcher"
     ax.set_title(f"Fit of the {what} to the operators' HI switches"
-                 + (f"\nstudy {study}" if study else ""), fontsize=10)
+                 + (f" (study {study})" if study else "")
+                 + f"\n\u2605 best: {best_txt}", fontsize=10)
     parts = [f"best cost {result.best_cost:.1f} s", f"{result.trials} trial(s)"]
     if window_s is not None:
         parts.append(f"window {window_s:g} s")
     if penalty_s is not None:
         parts.append(f"penalty {penalty_s:g} s")
-    fig.text(0.5, 0.0, "; ".join(parts), ha="center", va="bottom", fontsize=7, color="0.3")
+    fig.supxlabel("; ".join(parts), fontsize=7, color="0.3")
     return fig
 
 

@@ -599,8 +599,9 @@ class StudyAnalysis:
         """The summary table (:meth:`summary_rows`) as CSV; written to ``path`` if given."""
         rows = self.summary_rows()
         buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else ["metric"],
-                                lineterminator="\n")
+        # metrics compared over different conditions have different columns: take them all
+        names = list(dict.fromkeys(k for r in rows for k in r)) if rows else ["metric"]
+        writer = csv.DictWriter(buf, fieldnames=names, restval="", lineterminator="\n")
         writer.writeheader()
         for r in rows:
             writer.writerow({k: ("" if v is None else (repr(v) if isinstance(v, float) else v))

@@ -118,7 +118,13 @@ export class WhyPanel {
     $("why-speed").textContent = fmt(sw.speed ?? s.cmd.v, 2);
     $("why-output").textContent = sw.output == null ? "—" : fmt(sw.output, 3);
     $("why-state").textContent = switcherState(sw);
-    $("why-reason").textContent = sw.reason || "";
+    // The expert turning on the spot asks for 0 m/s, so a standing robot has no error and
+    // EMICS does not take over (faithful to the original): say so rather than look stuck.
+    const ex = s.expert_cmd;
+    const rotating = ex && Math.abs(ex.v) < 0.005 && Math.abs(ex.w) > 0.01;
+    $("why-reason").textContent = rotating
+      ? `expert rotating in place: error 0${sw.reason ? ` (${sw.reason})` : ""}`
+      : sw.reason || "";
     this._memberships(sw.memberships || {});
     this._rules(sw.rule_activations || []);
   }
