@@ -15,6 +15,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ocu_server import __version__
 from ocu_server.api import rest, ws
+from ocu_server.api.docs_assets import install_offline_docs
 from ocu_server.api.experimenter import install_experimenter
 from ocu_server.api.manager import SessionManager
 from ocu_server.api.settings import ServerSettings
@@ -77,6 +78,7 @@ def create_app(settings: ServerSettings | None = None) -> FastAPI:
     app.include_router(rest.router)
     install_experimenter(app, settings)
     app.include_router(ws.router)
+    install_offline_docs(app)  # /docs with local Swagger UI assets (works offline)
     camera_installed = _install_camera(app, settings)
     if settings.web_dir.is_dir():
         app.mount("/", StaticFiles(directory=settings.web_dir, html=True), name="web")
