@@ -52,6 +52,21 @@ def test_the_readme_has_examples() -> None:
     assert any(c.startswith("ocu-sim fit ") for c in walkthrough())
 
 
+def test_readme_mentions_what_a_newcomer_needs() -> None:
+    for needle in ("`human`", "`--switcher none`", "study run", "--no-baseline", "--no-progress",
+                   "`waypoints`, `idle`) never move the robot", "--window", "--penalty",
+                   "expert rotating in place: error 0", "`batch --study NAME`"):
+        assert needle in README, needle
+
+
+def test_run_summary_says_the_expert_rotates_in_place() -> None:
+    r = subprocess.run([sys.executable, "-m", "ocu_server", "run", "--arena", "training",
+                        "--mode", "mi", "--operator", "idle", "--max-time", "10", "--quiet",
+                        "--localisation", "truth"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "expert rotating in place: error 0" in r.stdout
+
+
 def _subparser(words: list[str]) -> tuple[str, object]:
     import argparse
 

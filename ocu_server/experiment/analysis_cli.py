@@ -99,8 +99,22 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_analyze(args: argparse.Namespace) -> int:
+def metric_conditions(records: Sequence[dict[str, Any]]) -> dict[str, Sequence[str]]:
+    """Which conditions each metric is compared over: the baseline (the secondary task alone,
+    no driving) only in the secondary-task metrics, every other metric over the drive
+    conditions. Empty when there is no baseline (every metric: every condition)."""
     from ocu_server.experiment.metric_labels import task_metrics
+
+    conditions = list(dict.fromkeys(str(r["condition"]) for r in records))
+    if "baseline" not in conditions:
+        return {}
+    drive = [c for c in conditions if c != "baseline"]
+    tasks = task_metrics()
+    return {m: drive for m in dict.fromkeys(str(r["metric"]) for r in records)
+            if m not in tasks}
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
     from ocu_server.experiment.metrics import analysis_records, study_metrics
     from ocu_server.experiment.report import analyze_to_dir
     from ocu_server.experiment.store import Store
@@ -119,13 +133,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         if bad:
             raise StudyCliError(f"no data for metric(s) {', '.join(bad)}; known: "
                                 f"{', '.join(sorted(known))}")
-    # The baseline (the secondary task alone, no driving) is compared on the secondary-task
-    # metrics only; every other metric over the drive conditions.
-    conditions = list(dict.fromkeys(r["condition"] for r in records))
-    drive = [c for c in conditions if c != "baseline"]
-    tasks = task_metrics()
-    per: dict[str, Sequence[str]] = (
-        {m: drive for m in known if m not in tasks} if "baseline" in conditions else {})
+    per = metric_conditions(records)
+    drive = [c for c in dict.fromkeys(r["condition"] for r in records) if c != "baseline"]
     if len(drive) < 2 and per:
         raise StudyCliError(f"study {args.study!r} has fewer than 2 drive conditions with "
                             "completed trials: nothing to compare")
