@@ -104,13 +104,21 @@ def test_browser_map_shows_wall_and_laser_colours(ocu_factory: Factory) -> None:
 
 def test_browser_arrow_up_drives_and_release_stops(ocu_factory: Factory) -> None:
     o, s0 = _teleop_mode_page(ocu_factory)
+    # the server's own tick record (sim time, commanded and true speed): how fast the robot
+    # stops once the release has arrived, whatever the wall-clock lag of a loaded machine
+    ticks: list[tuple[float, float, float]] = []
+    o.session().tick_listeners.append(
+        lambda st, _ev: ticks.append((st.t, st.cmd.v, abs(st.velocity.v))))
     o.page.keyboard.down("ArrowUp")
     moving = o.wait_state(lambda s: s["velocity"]["v"] > 0.15, what="robot moving forward")
-    before = o.rest_state()  # sim time just before the release
     o.page.keyboard.up("ArrowUp")
     stopped = o.wait_state(lambda s: _speed(s) < 1e-3 and s["cmd"]["v"] == 0.0,
                            what="robot stopped after key-up")
-    assert stopped["t"] - before["t"] <= 0.6 + 1e-6, (before["t"], stopped["t"])
+    rec = list(ticks)
+    i_drive = max(i for i, (_, cmd, _v) in enumerate(rec) if cmd > 0.0)
+    t_release = rec[i_drive + 1][0]  # first tick commanded 0 after the last forward one
+    t_stop = next(t for t, cmd, v in rec[i_drive + 1:] if v < 1e-3)
+    assert t_stop - t_release <= 0.6 + 1e-6, (t_release, t_stop)
     assert _moved(s0, moving) > 0.01
     # Reaching 0.15 m/s at 0.5 m/s^2 and braking at 1 m/s^2 covers at least 0.034 m.
     assert _moved(s0, stopped) > 0.03
@@ -267,6 +275,10 @@ def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
         p2.wait_for_function(f"document.getElementById('start-session').value === "
                              f"{o.session_id!r}")
         p2.click("#join-btn")
+        # the page says "observer" before it is connected (index.html's default), and a
+        # take-over clicked before the socket is open is dropped: wait for the server's hello
+        p2.wait_for_function("window.__ocu.hello !== null && window.__ocu.role === 'observer'",
+                             timeout=30000)
         p2.wait_for_function("document.getElementById('role-text').textContent === 'observer'")
         p2.click("#takeover-btn")
         p2.wait_for_function("document.getElementById('role-text').textContent === 'driver'")
