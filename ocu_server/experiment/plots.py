@@ -13,6 +13,7 @@ figure uses matplotlib's object API (``Figure`` + Agg canvas), never pyplot's gl
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -184,8 +185,9 @@ def metric_figure(m: MetricAnalysis, rng: np.random.Generator, unit: str = "",
     ax.set_title(f"{label}\n", fontsize=11, loc="center")
     ax.text(0.5, 1.02, sub, transform=ax.transAxes, ha="center", va="bottom", fontsize=8,
             color="0.3")
-    caption = ERROR_BAR_CAPTION + (" (bars: % of participants)" if scale == "binary" else "")
-    fig.supxlabel(caption, fontsize=6, color="0.35")  # constrained layout keeps room for it
+    caption = ERROR_BAR_CAPTION + ("; bars: % of participants" if scale == "binary" else "")
+    width_chars = int(fig.get_figwidth() * 17)  # ~characters per line at 6 pt
+    fig.supxlabel(textwrap.fill(caption, width_chars), fontsize=6, color="0.35")  # room kept
     return fig
 
 
