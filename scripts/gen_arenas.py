@@ -163,10 +163,12 @@ def sim_maze() -> ArenaSpec:
         "route": ["A", "B", "A"],
         "regions": [
             # Both span the full corridor cross-section, so every path through it crosses them.
+            # The 2017 experiment: noise on both legs, at most 30 s after entering (re-armed
+            # per leg); the task once per leg.
             {"name": "laser_noise", "kind": "laser_noise", "rect": SIM_MAZE_NOISE,
-             "sigma_factor": 0.2, "max_duration_s": 30.0},
+             "sigma_factor": 0.2, "trigger": "each_leg", "max_duration_s": 30.0},
             {"name": "secondary_task", "kind": "secondary_task", "rect": SIM_MAZE_TASK,
-             "task": "mental_rotation"},
+             "task": "mental_rotation", "trigger": "each_leg"},
         ],
         "unknown_is_solid": True,
         "training": False,
@@ -249,16 +251,17 @@ def usar_office() -> ArenaSpec:
         },
         "route": ["A", "B", "C", "D", "A"],
         "regions": [
+            # natural noise near shiny surfaces: there whenever the robot is (experiment 2)
             {"name": "shiny_corridor", "kind": "laser_noise", "rect": rect(3.4, 0.05, 5.6, 1.75),
-             "sigma_factor": 0.2, "max_duration_s": 30.0},
+             "sigma_factor": 0.2, "trigger": "each_entry", "max_duration_s": None},
             {"name": "office2_wifi", "kind": "weak_comms", "rect": rect(4.55, 1.85, 8.95, 5.75),
              "latency_ms": 400.0, "jitter_ms": 100.0, "drop_rate": 0.05},
             {"name": "floor_plan_B", "kind": "secondary_task", "rect": task_b,
-             "task": "floor_plan", "on_leg_from": "B"},
+             "task": "floor_plan", "on_leg_from": "B", "trigger": "each_leg"},
             {"name": "floor_plan_C", "kind": "secondary_task", "rect": task_c,
-             "task": "floor_plan", "on_leg_from": "C"},
+             "task": "floor_plan", "on_leg_from": "C", "trigger": "each_leg"},
             {"name": "floor_plan_D", "kind": "secondary_task", "rect": task_d,
-             "task": "floor_plan", "on_leg_from": "D"},
+             "task": "floor_plan", "on_leg_from": "D", "trigger": "each_leg"},
         ],
         "obstacles": [{"name": "door_box", "rect": rect(*USAR_BOX)}],
         "victims": [
@@ -306,9 +309,10 @@ def training() -> ArenaSpec:
         "route": ["A", "B"],
         "regions": [
             {"name": "laser_noise", "kind": "laser_noise", "rect": rect(0.04, 2.10, 3.21, 2.95),
-             "sigma_factor": 0.2, "max_duration_s": 30.0},
+             "sigma_factor": 0.2, "trigger": "each_leg", "max_duration_s": 30.0},
             {"name": "secondary_task", "kind": "secondary_task",
-             "rect": rect(0.04, 5.00, 3.21, 5.80), "task": "mental_rotation"},
+             "rect": rect(0.04, 5.00, 3.21, 5.80), "task": "mental_rotation",
+             "trigger": "each_leg"},
         ],
         "unknown_is_solid": True,
         "training": True,

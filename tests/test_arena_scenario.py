@@ -118,3 +118,22 @@ def test_reference_errors() -> None:
     assert [p.as_tuple() for p in Scenario.model_validate(
         base(waypoints={"A": {"x": 1, "y": 2, "theta": 0.5}}, route=["A"])).route_poses()] == [
         (0.0, 0.0, 0.0), (1.0, 2.0, 0.5)]
+
+
+def test_region_triggers_and_legacy_once_per_leg() -> None:
+    from ocu_server.arena.scenario import LaserNoiseRegion, SecondaryTaskRegion
+
+    n = LaserNoiseRegion.model_validate({"name": "n", "kind": "laser_noise",
+                                         "rect": [0, 0, 1, 1], "trigger": "each_leg"})
+    assert n.trigger == "each_leg" and n.max_duration_s == 30
+    with pytest.raises(ValueError):
+        LaserNoiseRegion.model_validate({"name": "n", "kind": "laser_noise",
+                                         "rect": [0, 0, 1, 1], "trigger": "sometimes"})
+    base = {"name": "t", "kind": "secondary_task", "rect": [0, 0, 1, 1],
+            "task": "mental_rotation"}
+    assert SecondaryTaskRegion.model_validate(base).trigger == "each_leg"
+    legacy = SecondaryTaskRegion.model_validate({**base, "once_per_leg": False})
+    assert legacy.trigger == "first_entry" and not legacy.once_per_leg
+    with pytest.raises(ValueError, match="contradicts"):
+        SecondaryTaskRegion.model_validate({**base, "once_per_leg": True,
+                                            "trigger": "each_entry"})

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 
 from ocu_server.arena import loader
 from ocu_server.arena.loader import Arena, check_arena, list_arenas, load_arena
-from ocu_server.arena.scenario import SecondaryTaskRegion, WeakCommsRegion
+from ocu_server.arena.scenario import LaserNoiseRegion, SecondaryTaskRegion, WeakCommsRegion
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ("sim_maze", "training", "usar_office")
@@ -155,3 +155,16 @@ def test_generator_reproduces_shipped_files(tmp_path: Path) -> None:
     for name in SHIPPED:
         for f in ("map.yaml", "map.pgm", "scenario.yaml"):
             assert (tmp_path / name / f).read_bytes() == (ROOT / "arenas" / name / f).read_bytes()
+
+
+def test_sim_maze_noise_and_task_fire_on_both_legs() -> None:
+    """The 2017 experiment: the noise (<= 30 s per leg) and the task hit on each leg."""
+    s = load_arena("sim_maze").scenario
+    noise = next(r for r in s.regions if isinstance(r, LaserNoiseRegion))
+    task = next(r for r in s.regions if isinstance(r, SecondaryTaskRegion))
+    assert noise.trigger == "each_leg" and noise.max_duration_s == 30
+    assert task.trigger == "each_leg"
+    report = check_arena("sim_maze")
+    for leg in report.summary["legs"][1:]:
+        assert leg["fires"] == {noise.name: 1, task.name: 1}
+    assert "trigger each_leg, for <= 30 s" in report.format()

@@ -103,3 +103,50 @@ def test_external_trigger() -> None:
         tr.trigger(9.0, -1.0)
     with pytest.raises(ValueError):
         LaserNoise(-0.1)
+
+
+@dataclass(frozen=True)
+class TriggeredBox(Box):
+    trigger: str = "first_entry"
+
+
+def _on_times(tracker: NoiseRegionTracker, path: list[tuple[float, float, int]]) -> list[float]:
+    on = []
+    for t, x, leg in path:
+        tracker.update(t, x, 0.0, leg=leg)
+        if tracker.active:
+            on.append(t)
+    return on
+
+
+def _two_legs() -> list[tuple[float, float, int]]:
+    # leg 1 crosses x in [0, 1] during t in [10, 20]; leg 2 crosses it again during [60, 70]
+    path = []
+    for i in range(800):
+        t = i * 0.1
+        x = (t - 10.0) / 10.0 if t < 40 else (70.0 - t) / 10.0
+        path.append((round(t, 6), x, 1 if t < 40 else 2))
+    return path
+
+
+def test_each_leg_noise_hits_both_legs() -> None:
+    box = TriggeredBox("n", 0.0, 1.0, max_duration_s=30.0, trigger="each_leg")
+    on = _on_times(NoiseRegionTracker([box]), _two_legs())
+    assert any(t < 40 for t in on) and any(t > 40 for t in on)
+
+
+def test_first_entry_noise_hits_only_the_first_leg() -> None:
+    box = TriggeredBox("n", 0.0, 1.0, max_duration_s=30.0, trigger="first_entry")
+    on = _on_times(NoiseRegionTracker([box]), _two_legs())
+    assert on and all(t < 40 for t in on)
+
+
+def test_each_entry_rearms_on_reentry_and_window_limits() -> None:
+    box = TriggeredBox("n", 0.0, 1.0, max_duration_s=2.0, trigger="each_entry")
+    tr = NoiseRegionTracker([box])
+    path = [(0.0, 0.5, 0), (1.0, 0.5, 0), (2.5, 0.5, 0), (3.0, 5.0, 0), (4.0, 0.5, 0)]
+    states = []
+    for t, x, leg in path:
+        tr.update(t, x, 0.0, leg=leg)
+        states.append(tr.active)
+    assert states == [True, True, False, False, True]

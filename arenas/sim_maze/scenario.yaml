@@ -13,10 +13,12 @@ regions:
   kind: laser_noise
   rect: [-2.95, 2.88, -1.38, 5.16]
   sigma_factor: 0.2
+  trigger: each_leg
   max_duration_s: 30.0
 - name: secondary_task
   kind: secondary_task
   rect: [-1.65, -3.48, -0.4, -1.87]
   task: mental_rotation
+  trigger: each_leg
 unknown_is_solid: true
 training: false

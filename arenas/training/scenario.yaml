@@ -13,10 +13,12 @@ regions:
   kind: laser_noise
   rect: [0.04, 2.1, 3.21, 2.95]
   sigma_factor: 0.2
+  trigger: each_leg
   max_duration_s: 30.0
 - name: secondary_task
   kind: secondary_task
   rect: [0.04, 5.0, 3.21, 5.8]
   task: mental_rotation
+  trigger: each_leg
 unknown_is_solid: true
 training: true

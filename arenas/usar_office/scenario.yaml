@@ -16,7 +16,8 @@ regions:
   kind: laser_noise
   rect: [3.4, 0.05, 5.6, 1.75]
   sigma_factor: 0.2
-  max_duration_s: 30.0
+  trigger: each_entry
+  max_duration_s: null
 - name: office2_wifi
   kind: weak_comms
   rect: [4.55, 1.85, 8.95, 5.75]
@@ -28,16 +29,19 @@ regions:
   rect: [1.3, 1.87, 3.0, 2.7]
   task: floor_plan
   on_leg_from: B
+  trigger: each_leg
 - name: floor_plan_C
   kind: secondary_task
   rect: [5.9, 1.87, 7.5, 2.7]
   task: floor_plan
   on_leg_from: C
+  trigger: each_leg
 - name: floor_plan_D
   kind: secondary_task
   rect: [9.1, 0.05, 9.95, 1.75]
   task: floor_plan
   on_leg_from: D
+  trigger: each_leg
 obstacles:
 - name: door_box
   rect: [2.3, 1.85, 2.8, 2.35]

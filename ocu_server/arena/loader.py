@@ -123,10 +123,19 @@ class ArenaReport:
         for leg in s.get("legs", []):
             length = "unreachable" if leg["length_m"] is None else f"{leg['length_m']:.2f} m"
             cross = ", ".join(f"{k} x{v}" for k, v in leg["crossings"].items()) or "no regions"
-            lines.append(f"    leg {leg['from']} -> {leg['to']}: {length}; crosses {cross}")
+            fires = ", ".join(f"{k} x{v}" for k, v in leg.get("fires", {}).items()) or "none"
+            lines.append(f"    leg {leg['from']} -> {leg['to']}: {length}; crosses {cross}; "
+                         f"fires {fires}")
         for r in s["regions"]:
+            rule = ""
+            if "trigger" in r:
+                dur = r.get("duration_s")
+                rule = f"; trigger {r['trigger']}" + (
+                    "" if r["kind"] != "laser_noise" else
+                    ", while inside" if dur is None else f", for <= {dur:g} s")
             lines.append(f"  region {r['name']} ({r['kind']}): bbox "
-                         f"[{', '.join(f'{v:.2f}' for v in r['bbox'])}], {r['area_m2']:.2f} m^2")
+                         f"[{', '.join(f'{v:.2f}' for v in r['bbox'])}], {r['area_m2']:.2f} m^2"
+                         f"{rule}")
         lines.append(f"  obstacles: {s['obstacles']}, victims: {s['victims']}, "
                      f"hazards: {s['hazards']}")
         lines.extend(f"  warning: {w}" for w in self.warnings)
@@ -443,6 +452,40 @@ def route_leg_paths(arena: Arena, robot_radius: float = ROBOT_RADIUS_M,
     return out
 
 
+def _region_rule(r: Any) -> dict[str, Any]:
+    """When a region fires (``arena check``): trigger and, for noise, the window (s)."""
+    if r.kind == "laser_noise":
+        return {"trigger": r.trigger, "duration_s": r.max_duration_s}
+    if r.kind == "secondary_task":
+        return {"trigger": r.trigger, "on_leg_from": r.on_leg_from}
+    return {}
+
+
+def _leg_fires(scn: Any, legs: list[dict[str, Any]]) -> None:
+    """Per leg, how often each noise/task region fires along the shortest paths, by its
+    trigger (``legs[i]["fires"]``); legs are in route order from the start."""
+    fired_once: set[str] = set()
+    for leg in legs:
+        fires: dict[str, int] = {}
+        for r in scn.regions:
+            k = int(leg["crossings"].get(r.name, 0))
+            trig = getattr(r, "trigger", None)
+            if trig is None or k == 0:
+                continue
+            if getattr(r, "on_leg_from", None) is not None and leg["from"] != r.on_leg_from:
+                continue
+            if trig == "each_entry":
+                n = k
+            elif trig == "each_leg":
+                n = 1
+            else:
+                n = 0 if r.name in fired_once else 1
+                fired_once.add(r.name)
+            if n:
+                fires[r.name] = n
+        leg["fires"] = fires
+
+
 def _entries(inside: BoolArray) -> int:
     """Number of times a boolean sequence switches on."""
     if inside.size == 0:
@@ -479,8 +522,8 @@ def check_arena(name_or_path: str | Path, *, robot_radius: float = ROBOT_RADIUS_
         "start": scn.start.to_pose().as_tuple(),
         "waypoints": {n: p.to_pose().as_tuple() for n, p in scn.waypoints.items()},
         "route": list(scn.route),
-        "regions": [{"name": r.name, "kind": r.kind, "bbox": r.bbox, "area_m2": r.area}
-                    for r in scn.regions],
+        "regions": [{"name": r.name, "kind": r.kind, "bbox": r.bbox, "area_m2": r.area,
+                     **_region_rule(r)} for r in scn.regions],
         "obstacles": len(scn.obstacles),
         "victims": len(scn.victims),
         "hazards": len(scn.hazards),
@@ -516,6 +559,7 @@ def check_arena(name_or_path: str | Path, *, robot_radius: float = ROBOT_RADIUS_
                     if k:
                         entry["crossings"][r.name] = k
             legs.append(entry)
+        _leg_fires(scn, legs)
         summary["legs"] = legs
         crossed = {name for leg in legs for name in leg["crossings"]}
         for r in scn.regions:

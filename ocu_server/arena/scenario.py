@@ -19,11 +19,13 @@ from ocu_server.geometry import Pose2D
 
 __all__ = [
     "REGION_KINDS",
+    "REGION_TRIGGERS",
     "Hazard",
     "LaserNoiseRegion",
     "Obstacle",
     "PoseSpec",
     "Region",
+    "RegionTrigger",
     "Scenario",
     "SecondaryTaskRegion",
     "Shape",
@@ -156,13 +158,26 @@ class _Region(Shape):
     name: Name
 
 
+RegionTrigger = Literal["each_entry", "first_entry", "each_leg"]
+"""When a region (re-)arms: ``each_entry`` = every time the robot enters it; ``first_entry`` =
+once per trial, on the first entry; ``each_leg`` = on the first entry of every route leg."""
+REGION_TRIGGERS: tuple[str, ...] = ("each_entry", "first_entry", "each_leg")
+
+
 class LaserNoiseRegion(_Region):
-    """Where the robot's own laser gets Gaussian noise, sigma = ``sigma_factor`` x range (m)."""
+    """Where the robot's own laser gets Gaussian noise, sigma = ``sigma_factor`` x range (m).
+
+    Noise is on while the robot is inside and less than ``max_duration_s`` has passed since the
+    region was (re-)armed by its ``trigger``: e.g. the 2017 experiment's noise hit on both legs
+    of the route, for at most 30 s after entering (``trigger: each_leg``, 30 s)."""
 
     kind: Literal["laser_noise"]
     sigma_factor: Annotated[float, Field(ge=0.0, le=5.0, allow_inf_nan=False)] = 0.2
+    trigger: RegionTrigger = "first_entry"
+    """What (re-)starts the noise window (see :data:`RegionTrigger`)."""
     max_duration_s: Annotated[float, Field(gt=0.0, le=86400.0, allow_inf_nan=False)] | None = 30.0
-    """Noise stays on for at most this long after the first entry per trial (s); None: always."""
+    """The window: noise stays on for at most this long after each trigger (s); None: for as
+    long as the robot is inside."""
 
 
 class SecondaryTaskRegion(_Region):
@@ -173,8 +188,29 @@ class SecondaryTaskRegion(_Region):
     on_leg_from: Name | None = None
     """Only active on the route leg that starts at this waypoint (e.g. on leaving a room);
     None: on every leg."""
-    once_per_leg: bool = True
-    """Trigger at most once per route leg (else at most once per trial)."""
+    trigger: RegionTrigger = "each_leg"
+    """When entering starts a task (see :data:`RegionTrigger`); a prompt never starts while
+    another one is open. The legacy ``once_per_leg: true/false`` means ``each_leg`` /
+    ``first_entry``."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_once_per_leg(cls, data: object) -> object:
+        if isinstance(data, dict) and "once_per_leg" in data:
+            data = dict(data)
+            legacy = data.pop("once_per_leg")
+            if not isinstance(legacy, bool):
+                raise ValueError("once_per_leg must be true or false")
+            want = "each_leg" if legacy else "first_entry"
+            if data.setdefault("trigger", want) != want:
+                raise ValueError(f"once_per_leg: {str(legacy).lower()} contradicts "
+                                 f"trigger: {data['trigger']}")
+        return data
+
+    @property
+    def once_per_leg(self) -> bool:
+        """Legacy view of :attr:`trigger`."""
+        return self.trigger == "each_leg"
 
 
 class WeakCommsRegion(_Region):

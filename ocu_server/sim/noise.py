@@ -56,6 +56,12 @@ class NoiseRegion(Protocol):
     def contains(self, x: float, y: float) -> bool: ...
 
 
+def _trigger_of(region: NoiseRegion) -> str:
+    """A region's trigger (``each_entry`` | ``first_entry`` | ``each_leg``); regions without
+    the attribute behave as ``first_entry``."""
+    return str(getattr(region, "trigger", "first_entry"))
+
+
 @dataclass(frozen=True, slots=True)
 class NoiseTransition:
     """Noise switching on or off for one source (a region name or ``TRIGGER_SOURCE``).
@@ -90,14 +96,20 @@ class NoiseRegionTracker:
     """Per-trial tracker of which noise sources are active (create a new one per trial).
 
     A region is active while the robot is inside it and less than ``max_duration_s`` has passed
-    since the robot *first* entered it in this trial (``None`` = no time limit); after the window
-    it never activates again. An experimenter ``trigger`` adds a timed noise period independent of
-    position. When several sources are active the largest sigma factor applies.
+    since the region was last *armed* (``None`` = no time limit). The region's ``trigger`` says
+    what arms it: ``first_entry`` = the first entry of the trial (after the window it never
+    activates again); ``each_entry`` = every entry (after leaving it); ``each_leg`` = the first
+    entry on each route leg (``leg`` passed to :meth:`update`, e.g. the index of the next route
+    waypoint). An experimenter ``trigger`` adds a timed noise period independent of position.
+    When several sources are active the largest sigma factor applies.
     """
 
     def __init__(self, regions: Sequence[NoiseRegion] = ()) -> None:
         self._regions = list(regions)
-        self._first_entry: dict[str, float] = {}
+        self._first_entry: dict[str, float] = {}  # region -> when it was last armed (s)
+        self._armed_key: dict[str, int] = {}       # region -> the entry count / leg it was armed on
+        self._inside: set[str] = set()
+        self._entries: dict[str, int] = {}
         self._active: dict[str, float] = {}  # source -> sigma factor of active sources
         self._trigger_end: float | None = None
         self._trigger_sigma = 0.0
@@ -114,15 +126,26 @@ class NoiseRegionTracker:
         self._trigger_end = t + duration_s
         self._trigger_sigma = sigma_factor
 
-    def update(self, t: float, x: float, y: float) -> list[NoiseTransition]:
-        """Update with the robot's true position at time ``t``; returns on/off transitions."""
+    def update(self, t: float, x: float, y: float, leg: int = 0) -> list[NoiseTransition]:
+        """Update with the robot's true position at time ``t`` on route leg ``leg``; returns
+        on/off transitions."""
         out = self._pending
         self._pending = []
         want: dict[str, float] = {}
+        inside_now: set[str] = set()
         for reg in self._regions:
             if not reg.contains(x, y):
                 continue
-            t0 = self._first_entry.setdefault(reg.name, t)
+            inside_now.add(reg.name)
+            if reg.name not in self._inside:
+                self._entries[reg.name] = self._entries.get(reg.name, 0) + 1
+            trig = _trigger_of(reg)
+            key = (0 if trig == "first_entry" else
+                   self._entries[reg.name] if trig == "each_entry" else int(leg))
+            if self._armed_key.get(reg.name) != key:
+                self._armed_key[reg.name] = key
+                self._first_entry[reg.name] = t
+            t0 = self._first_entry[reg.name]
             limit = reg.max_duration_s
             if limit is None or t - t0 < limit:
                 want[reg.name] = reg.sigma_factor
@@ -131,6 +154,7 @@ class NoiseRegionTracker:
                 want[TRIGGER_SOURCE] = self._trigger_sigma
             else:
                 self._trigger_end = None
+        self._inside = inside_now
         for src, k in self._active.items():
             if src not in want:
                 out.append(NoiseTransition(t, src, False, k))

@@ -200,7 +200,7 @@ class _HasTasks(Protocol):
 
 def attach_task_content(trial: _HasTasks, content: TaskContent | None = None) -> TaskContent:
     """Give a Trial's TaskManager the default content (seeded by the trial's seed) and the
-    arena's region rules (``on_leg_from``, ``once_per_leg``, judged from the trial's route
+    arena's region rules (``on_leg_from``, ``trigger``, judged from the trial's route
     progress). Call it right after constructing the Trial, before its first step."""
     c = content if content is not None else DefaultTaskContent(trial.seed, trial.arena)
     trial.tasks.content = c
@@ -225,8 +225,9 @@ class TaskManager:
 
     def set_route(self, arena: Arena, route_index: Callable[[], int]) -> None:
         """Apply the arena's region rules: a region with ``on_leg_from`` only triggers on the
-        route leg that starts at that waypoint; ``once_per_leg`` at most once per leg (else
-        once per trial). ``route_index()`` = index of the next route waypoint."""
+        route leg that starts at that waypoint; ``trigger`` ``each_leg`` at most once per leg,
+        ``first_entry`` once per trial, ``each_entry`` on every entry. ``route_index()`` = index
+        of the next route waypoint."""
         self._regions = {r.name: r for r in arena.scenario.regions
                          if isinstance(r, SecondaryTaskRegion)}
         self._route = list(arena.scenario.route)
@@ -241,7 +242,9 @@ class TaskManager:
             leg_from = self._route[idx - 1] if 1 <= idx <= len(self._route) else None
             if leg_from != region.on_leg_from:
                 return False, (name, idx)
-        key = (name, idx if region.once_per_leg else -1)
+        if region.trigger == "each_entry":
+            return True, (name, -1 - self._count)
+        key = (name, idx if region.trigger == "each_leg" else -1)
         return key not in self._fired, key
 
     def on_regions(self, t: float, task_regions: dict[str, str]) -> TaskPrompt | None:

@@ -457,7 +457,7 @@ class Trial:
             for name in set(self._active_regions) - set(names):
                 self._emit(t, "region", region=name, entered=False)
             self._active_regions = names
-        for change in self.noise_tracker.update(t, pose.x, pose.y):
+        for change in self.noise_tracker.update(t, pose.x, pose.y, leg=self.route_index):
             self._emit(t, "noise", **change)
         self._noise_active = self.noise_tracker.sigma_factor(t) > 0.0
         comms = None
