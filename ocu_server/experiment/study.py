@@ -11,12 +11,13 @@ import itertools
 import re
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Literal, Self
+from typing import Annotated, Any, Literal, Self
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ocu_server.experiment.errors import StudyError
+from ocu_server.sim.laser import LaserConfig
 from ocu_server.switching import ControlMode
 from ocu_server.trial.config import SwitcherKind, TrialConfig
 
@@ -86,6 +87,13 @@ class StudyDefinition(_Model):
     baseline: Baseline | None = None
     trial_time_limit_s: float | None = Field(default=900.0, gt=0.0, le=86400.0)
     localisation: Literal["amcl", "truth"] = "amcl"
+    expert_pose: Literal["estimate", "truth"] = Field(
+        default="estimate", description="the expert plans from the robot's localisation "
+        "estimate (the paper) or, as an ablation, from the true pose")
+    laser_rate_hz: Literal[10, 40] = Field(
+        default=10, description="robot laser rate, Hz: 10 (default) or the original Hokuyo's "
+        "40 (the simulation then runs at 40 Hz: ~1.2x the CPU of a trial in autonomy, "
+        "benchmarks/bench_laser_rate.py, and twice the per-tick operator-model calls)")
     seed: int = Field(default=0, ge=0, lt=2**63, description="base of the per-trial seeds")
 
     @model_validator(mode="after")
@@ -109,14 +117,21 @@ class StudyDefinition(_Model):
         return condition.arena if condition.arena is not None else self.arena
 
     def trial_config(self, condition: Condition) -> TrialConfig:
-        """The TrialConfig of a condition (mode, switcher, time limit, localisation)."""
+        """The TrialConfig of a condition (mode, switcher, time limit, localisation, sensors)."""
         return TrialConfig(mode=condition.mode, switcher=condition.switcher,
-                           max_time_s=self.trial_time_limit_s, localisation=self.localisation)
+                           max_time_s=self.trial_time_limit_s, **self._sensing())
 
     def training_config(self) -> TrialConfig:
         tr = self.training if self.training is not None else Training()
         return TrialConfig(mode=tr.mode, switcher=tr.switcher, max_time_s=tr.time_limit_s,
-                           localisation=self.localisation)
+                           **self._sensing())
+
+    def _sensing(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"localisation": self.localisation,
+                               "expert_pose": self.expert_pose}
+        if self.laser_rate_hz != 10:
+            out.update(sim_rate_hz=40.0, laser=LaserConfig(rate_hz=float(self.laser_rate_hz)))
+        return out
 
     def order_for(self, participant_index: int) -> list[str]:
         """Condition names in the order participant ``participant_index`` (0-based) runs them."""

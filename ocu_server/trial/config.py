@@ -18,6 +18,7 @@ from ocu_server.switching import ControlMode, EmicsConfig, ThresholdConfig
 
 SwitcherKind = Literal["fuzzy", "threshold", "none"]
 LocalisationKind = Literal["amcl", "truth"]
+ExpertPoseKind = Literal["estimate", "truth"]
 
 
 def _divides(base_hz: float, sub_hz: float) -> bool:
@@ -42,6 +43,10 @@ class TrialConfig(BaseModel):
     localisation: LocalisationKind = Field(
         default="amcl", description="'amcl': particle filter on odometry + noisy laser; "
                                     "'truth': the robot knows its true pose")
+    expert_pose: ExpertPoseKind = Field(
+        default="estimate", description="the pose the expert plans from: 'estimate' = the "
+        "robot's localisation estimate (the paper's wording; the default); 'truth' = the true "
+        "pose (an ablation: the expert then ignores localisation error)")
     particle_filter: ParticleFilterConfig = Field(default_factory=ParticleFilterConfig)
     autonomy: NavigatorConfig = Field(default_factory=autonomy_config)
     expert: NavigatorConfig = Field(default_factory=expert_config)

@@ -10,8 +10,8 @@ Order of one tick (dt = 1 / sim_rate_hz), at simulated time t (before the tick):
   3. laser scan (at the laser rate; noise applied to the robot's copy inside noise regions),
      odometry, localisation;
   4. navigation at the controller rate: the robot's own Navigator (on its estimate and noisy
-     scan) while it is in control, the expert (static map, true pose, true velocity) always
-     while it has a goal;
+     scan) while it is in control, the expert (static map, the localisation estimate or, as
+     an ablation, the true pose; true velocity) always while it has a goal;
   5. the switcher at its rate (EMICS or threshold), which may toggle the LOA;
   6. the LOA multiplexer picks the command (zero on the tick of an LOA change);
   7. the robot body moves under that command (collisions counted per contact episode);
@@ -326,7 +326,7 @@ class Trial:
             return "rejected"
         self._goal = goal
         self.autonomy.set_goal(goal, self._estimate)
-        self.expert.set_goal(goal, self.body.state.pose)
+        self.expert.set_goal(goal, self._expert_pose(self.body.state.pose))
         self._autonomy_cmd = ZERO_TWIST
         self._expert_cmd = None
         status = self.expert.status
@@ -406,8 +406,10 @@ class Trial:
         if self._goal is None or self._goal_status != "active":
             self._expert_cmd = None
             return
-        # The expert: perfect static map, true pose, true velocity, no laser, no recovery.
-        self._expert_cmd = self.expert.update(t, state.pose, state.v, state.w, None)
+        # The expert: perfect static map, the robot's pose (its localisation estimate by
+        # default, the true pose as an ablation), true velocity, no laser, no recovery.
+        self._expert_cmd = self.expert.update(t, self._expert_pose(state.pose), state.v,
+                                              state.w, None)
         # The robot's own autonomy, on its estimate and noisy scan, while it is in control.
         if self.mux.loa == Loa.AUTONOMY:
             scan = None
@@ -433,6 +435,10 @@ class Trial:
             self._expert_cmd = None
             self.autonomy.cancel()
             self._set_goal_status(t, "aborted", self.expert.status_reason)
+
+    def _expert_pose(self, true_pose: Pose2D) -> Pose2D:
+        """The pose the expert plans from (``TrialConfig.expert_pose``)."""
+        return self._estimate if self.config.expert_pose == "estimate" else true_pose
 
     def _run_switcher(self, t: float) -> None:
         assert self.switcher is not None
