@@ -17,7 +17,7 @@ from ocu_server.experiment.metrics import (
     trial_metrics,
 )
 from ocu_server.experiment.session import prepare_trial
-from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
+from ocu_server.experiment.simulated import TaskAnsweringOperator, save_simulated_tlx
 from ocu_server.experiment.store import Store
 from ocu_server.experiment.study import assign_order, parse_study
 from ocu_server.trial.runner import make_operator
@@ -52,7 +52,7 @@ def test_full_study(tmp_path: Path) -> None:
             run.recorder.record(run.trial.snapshot(), events)
         done = run.recorder.finish("completed")
         live[tr.id] = run.trial.summary()
-        store.save_tlx(done.id, simulated_tlx(rng))
+        save_simulated_tlx(store, done.id)
         ran.append(tr.condition)
 
     order = [STUDY["conditions"][i]["name"] for i in assign_order("latin_square", part.index, 3)]
@@ -67,7 +67,7 @@ def test_full_study(tmp_path: Path) -> None:
     for t in trials:
         counts = store.counts(t.id)
         s = live[t.id]
-        assert counts["questionnaires"] == 1
+        assert counts["questionnaires"] == (0 if t.kind == "baseline" else 1)
         assert counts["samples"] == pytest.approx(s["sim_time_s"] * 20, abs=1)  # every tick
         assert counts["task_items"] == 10 and counts["task_answers"] == 10
         log = store.load_log(t.id)
@@ -80,7 +80,7 @@ def test_full_study(tmp_path: Path) -> None:
         assert m["task_time_s"] == pytest.approx(5.0, abs=0.06)  # 10 cards x 0.5 s
         answers = [a for a in log.task_answers]
         assert m["task_errors"] == sum(1 for a in answers if a["correct"] is False)
-        assert m["tlx_raw"] is not None
+        assert (m["tlx_raw"] is None) == (t.kind == "baseline")  # modelled; none for the task alone
         total = s["sim_time_s"]
         for loa, secs in s["time_in_loa_s"].items():
             assert m[f"pct_{loa}"] == pytest.approx(100 * secs / total, abs=0.5)

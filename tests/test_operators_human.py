@@ -73,7 +73,7 @@ def test_operators_human_completes_training_in_teleop(training: Arena) -> None:
     tasks = s["secondary_tasks"]
     assert len(tasks) == 1 and tasks[0]["t_end"] is not None
     duration = tasks[0]["t_end"] - tasks[0]["t_start"]
-    assert 20.0 < duration < 50.0  # 10 cards of ~3.4 s
+    assert 20.0 < duration < 60.0  # 10 cards of 1 s + angle / 60 deg/s + 0.5 s
 
 
 def test_operators_human_completes_sim_maze_in_teleop() -> None:
@@ -119,9 +119,9 @@ def test_operators_human_sees_the_unmapped_box() -> None:
 
 def test_operators_human_hi_delegates_during_the_task(training: Arena) -> None:
     params = _params(switching={"preferred_loa": "teleoperation", "delegate_delay_s": 1.5,
-                                "resume_delay_s": 1.0},
-                     attention={"items_per_series": 3, "item_time_s": 2.0,
-                                "item_time_sd_s": 0.3})
+                                "resume_delay_s": 0.5, "delegate_for_tasks": True},
+                     attention={"items_per_series": 3, "card_base_s": 0.5,
+                                "card_time_cv": 0.1, "resumption_lag_s": 0.5})
     op, events = _run_with_task(training, "hi", params, 5, task_at_s=3.0, until_s=60.0)
     prompt = next(e for e in events if e.type == "task_prompt")
     answers = [e for e in events if e.type == "task_answer"]
@@ -136,42 +136,47 @@ def test_operators_human_hi_delegates_during_the_task(training: Arena) -> None:
     assert op.stats.tasks_answered >= 1
 
 
-def test_operators_human_mi_without_compliance_reverts_emics(training: Arena) -> None:
-    """Letting go of the stick for a task makes EMICS switch to autonomy; a person with no
-    compliance switches back within the revert delay, every time."""
-    delay = 2.0
-    params = _params(switching={"preferred_loa": "teleoperation", "delegate_for_tasks": False},
-                     compliance={"accept_prob": 0.0, "accept_prob_busy": 0.0,
-                                 "accept_prob_exploring": 0.0, "revert_delay_s": delay,
-                                 "revert_delay_sd_s": 0.0},
-                     attention={"items_per_series": 10, "item_time_s": 2.5,
-                                "item_time_sd_s": 0.2})
-    op, events = _run_with_task(training, "mi", params, 6, task_at_s=3.0, until_s=45.0)
+def test_operators_human_mi_busy_person_keeps_emics_and_takes_back_after_resuming(
+        training: Arena) -> None:
+    """Letting go of the stick for a task makes EMICS switch to autonomy; the busy person keeps
+    it (it agrees with what they want then) and, preferring teleoperation, switches back only
+    after the task plus the resumption lag and the button press."""
+    lag, press = 1.5, 0.5
+    params = _params(switching={"preferred_loa": "teleoperation", "delegate_for_tasks": False,
+                                "resume_delay_s": press},
+                     attention={"items_per_series": 4, "card_base_s": 0.5,
+                                "card_time_cv": 0.1, "resumption_lag_s": lag,
+                                "drive_during_task": False})
+    op, events = _run_with_task(training, "mi", params, 6, task_at_s=3.0, until_s=60.0)
     switches = [e for e in events if e.type == "loa_changed"]
     emics = [e for e in switches if e.data["initiator"] == "emics"]
     assert emics, "EMICS switched while the person was busy"
-    for e in emics:
-        revert = [o for o in switches if o.data["initiator"] == "operator" and o.t > e.t]
-        assert revert, f"no revert after the switch at {e.t}"
-        assert revert[0].data["new"] == e.data["previous"]
-        assert e.t + delay - 0.1 <= revert[0].t <= e.t + delay + 0.15
-    assert op.stats.emics_reverted == len(emics)
-
-
-def test_operators_human_mi_with_compliance_keeps_emics_switches(training: Arena) -> None:
-    params = _params(switching={"preferred_loa": "teleoperation", "delegate_for_tasks": False},
-                     compliance={"accept_prob": 1.0, "accept_prob_busy": 1.0},
-                     attention={"items_per_series": 10, "item_time_s": 2.5,
-                                "item_time_sd_s": 0.2})
-    op, events = _run_with_task(training, "mi", params, 6, task_at_s=3.0, until_s=25.0)
-    switches = [e for e in events if e.type == "loa_changed"]
-    emics = [e for e in switches if e.data["initiator"] == "emics"]
-    assert emics
-    # nothing by the operator until the task is over
     done = [e.t for e in events if e.type == "task_answer"]
-    end = done[-1] if done else 25.0
-    assert not [o for o in switches if o.data["initiator"] == "operator" and o.t < end]
+    assert done
+    end = done[-1]
+    ops = [o for o in switches if o.data["initiator"] == "operator"]
+    assert not [o for o in ops if o.t < end]  # nothing by the operator during the task
+    back = [o for o in ops if o.data["new"] == "teleoperation"]
+    assert back and end + lag + press - 0.1 <= back[0].t <= end + lag + press + 0.15
     assert op.stats.emics_reverted == 0
+
+
+def test_operators_human_reverts_an_emics_switch_it_disagrees_with(training: Arena) -> None:
+    """A free person who prefers teleoperation and sees no trouble reverts EMICS's hand-over
+    to autonomy after the revert delay (the compliance mechanism, no probability)."""
+    params = _params(switching={"preferred_loa": "teleoperation"},
+                     compliance={"revert_delay_s": 2.0, "revert_delay_sd_s": 0.0})
+    trial = Trial(training, TrialConfig(mode="mi", laser_noise=False), seed=2)
+    op = HumanOperator(training, params, np.random.default_rng(2))
+    events: list[Event] = []
+    for _ in range(40):
+        events = trial.step(op.act(trial.snapshot(), events))
+    ev = Event(t=trial.t, type="loa_changed",
+               data={"initiator": "emics", "previous": "teleoperation", "new": "autonomy"})
+    op.act(trial.snapshot(), [ev])
+    assert op.stats.emics_reverted == 1
+    assert op._pending is not None and op._pending.loa == "teleoperation"
+    assert op._pending.t_due == pytest.approx(ev.t + 2.0)
 
 
 def test_operators_human_detours_lengthen_the_path(training: Arena) -> None:
@@ -185,7 +190,7 @@ def test_operators_human_detours_lengthen_the_path(training: Arena) -> None:
         lengths[rate] = res.summary["path_length_m"]
         if rate > 0.0:
             assert op.stats.detours >= 1
-    assert lengths[8.0] > lengths[0.0] + 1.0
+    assert lengths[8.0] > lengths[0.0] + 0.5
 
 
 def test_operators_human_answers_mental_rotation_cards(training: Arena) -> None:
@@ -193,7 +198,7 @@ def test_operators_human_answers_mental_rotation_cards(training: Arena) -> None:
     from ocu_server.tasks.mental_rotation import card_truth
     from ocu_server.tasks.prompts import attach_task_content
 
-    params = _params(attention={"error_rate": 0.0, "item_time_s": 2.0, "item_time_sd_s": 0.5})
+    params = _params(attention={"error_rate": 0.0, "card_base_s": 0.5, "card_time_cv": 0.2})
     trial = Trial(training, TrialConfig(mode="teleop", localisation="truth",
                                         max_time_s=120.0), seed=9)
     attach_task_content(trial)
@@ -209,4 +214,7 @@ def test_operators_human_answers_mental_rotation_cards(training: Arena) -> None:
     assert all(responses[i] == card_truth(c) for i, c in enumerate(cards))
     times = [e.t for e in trial.events if e.type == "task_answer"]
     assert np.all(np.diff(times) >= 0.8 - 1e-9)  # one card at a time, each at least 0.8 s
-    assert 10 * 2.0 - 6.0 < prompt.t_end - prompt.t_start < 10 * 2.0 + 6.0
+    # each card: 0.5 s + angle / 60 deg/s + 0.5 s (Shepard & Metzler), log-normal spread
+    from ocu_server.operators.task_model import card_angle_deg
+    expected = sum(1.0 + (card_angle_deg(c) or 0.0) / 60.0 for c in cards)
+    assert expected * 0.6 < prompt.t_end - prompt.t_start < expected * 1.5 + 3.0

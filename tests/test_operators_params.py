@@ -36,10 +36,9 @@ def test_operators_params_every_field_is_described() -> None:
 def test_operators_params_defaults_and_validation() -> None:
     p = OperatorParams()
     assert p.teleop.speed_mps <= 0.4
-    # a 10-card series: 34 s +- 6 s
+    # a card: Shepard & Metzler's 1 s intercept + 60 deg/s rotation (method-independent)
     at = p.attention
-    assert at.items_per_series * at.item_time_s == pytest.approx(34.0)
-    assert at.item_time_sd_s * at.items_per_series ** 0.5 == pytest.approx(6.0, abs=0.1)
+    assert at.card_base_s == 1.0 and at.rotation_rate_deg_s == 60.0
     with pytest.raises(ValidationError):
         TeleopSkill(speed_mps=0.5)  # faster than the robot
     with pytest.raises(ValidationError):
@@ -57,7 +56,7 @@ def test_operators_population_is_deterministic_and_varied() -> None:
     assert prefs == {"autonomy", "teleoperation"}
     for p in people:  # truncation bounds hold
         assert 0.25 <= p.teleop.speed_mps <= 0.4
-        assert 0.0 <= p.compliance.accept_prob <= 1.0
+        assert 30.0 <= p.attention.rotation_rate_deg_s <= 120.0
     assert pop.participants(3, seed=5) == pop.participants(3, seed=5)
     assert pop.participants(3, seed=5) != pop.participants(3, seed=6)
     assert participant_seed(5, 0) != participant_seed(5, 1)

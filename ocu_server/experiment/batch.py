@@ -39,7 +39,7 @@ from ocu_server.arena import Arena
 from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.executor import Executor, default_executor
 from ocu_server.experiment.session import prepare_trial
-from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
+from ocu_server.experiment.simulated import TaskAnsweringOperator, TlxMode, save_simulated_tlx
 from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import StudyDefinition
 from ocu_server.operators.base import Operator
@@ -116,11 +116,11 @@ def _operator_for(kind: str, arena: Arena, record: TrialRecord, params: Operator
     from ocu_server.trial.runner import make_operator
 
     if record.kind == "baseline":  # the task alone: nothing to drive
-        return TaskAnsweringOperator(IdleOperator(arena), arena, rng)
+        return TaskAnsweringOperator(IdleOperator(arena), arena, rng, attention=params.attention)
     if kind == "human":  # answers its own task prompts (attention model)
         return HumanOperator(arena, params, rng)
     return TaskAnsweringOperator(make_operator(kind, arena, int(rng.integers(2**31))),
-                                 arena, rng)
+                                 arena, rng, attention=params.attention)
 
 
 def _next_or_retry(store: Store, study: str, code: str) -> TrialRecord | None:
@@ -143,7 +143,7 @@ def _next_or_retry(store: Store, study: str, code: str) -> TrialRecord | None:
 
 
 def run_participant(db: str, study: str, code: str, params_json: str,
-                    operator: str = "human") -> ParticipantResult:
+                    operator: str = "human", tlx: TlxMode = "model") -> ParticipantResult:
     """One participant job (runs in a worker process): all their remaining trials in order,
     each written to the store ``db`` by this process (see the module docstring)."""
     cpu0 = time.process_time()
@@ -157,7 +157,7 @@ def run_participant(db: str, study: str, code: str, params_json: str,
                                                  "commit_every_wall_s": _NO_COMMIT})
             seed = int(run.record.seed or 0)
             rng = np.random.default_rng(np.random.SeedSequence([seed, 0xBA7C]))
-            op_rng, tlx_rng = rng.spawn(2)
+            op_rng, _unused = rng.spawn(2)  # (the second stream was the old random TLX's)
             op = _operator_for(operator, run.trial.arena, run.record, params, op_rng)
             events: list[Event] = list(run.trial.events)
             while not run.done:
@@ -165,7 +165,7 @@ def run_participant(db: str, study: str, code: str, params_json: str,
                 events = run.trial.step(inp)
                 run.recorder.record(run.trial.snapshot(), events)
             done = run.recorder.finish("completed", run.end_reason)
-            store.save_tlx(done.id, simulated_tlx(tlx_rng))
+            save_simulated_tlx(store, done.id, tlx)
             ids.append(done.id)
             sim += float(done.sim_time_s or 0.0)
     return ParticipantResult(code, ids, sim, time.process_time() - cpu0)
@@ -193,14 +193,16 @@ def _finished(store: Store, study: str) -> int:
 def run_batch(db: str | Path, definition: StudyDefinition, participants: int, *,
               seed: int | None = None, executor: Executor | None = None, workers: int = 1,
               population: PopulationModel | None = None, operator: str = "human",
-              prefix: str = "SIM", progress: ProgressBar | None = None,
+              prefix: str = "SIM", progress: ProgressBar | None = None, tlx: TlxMode = "model",
               on_done: Callable[[ParticipantResult], None] | None = None,
               poll_s: float = 0.5) -> BatchResult:
     """Run ``participants`` simulated participants of ``definition`` into the store ``db``.
 
     ``seed`` (None = the definition's) becomes the study seed: it seeds the trials and the
-    population draws. ``executor`` None = :func:`default_executor` ``(workers)``. Participants
-    already registered (same code) continue where they stopped. Returns when all are done.
+    population draws. ``tlx``: "model" (the workload model) or "none" (TLX missing) for the
+    simulated participants' NASA-TLX. ``executor`` None = :func:`default_executor`
+    ``(workers)``. Participants already registered (same code) continue where they stopped.
+    Returns when all are done.
     """
     if participants < 1:
         raise StudyError("bad_batch", f"--participants must be >= 1, got {participants}")
@@ -229,7 +231,7 @@ def run_batch(db: str | Path, definition: StudyDefinition, participants: int, *,
         ex = default_executor(workers) if executor is None else executor
         result = BatchResult(d.name, db_path)
         try:
-            futures = [ex.submit(run_participant, str(db_path), d.name, code, pj, operator)
+            futures = [ex.submit(run_participant, str(db_path), d.name, code, pj, operator, tlx)
                        for code, pj in jobs]
             pending: set[Future[ParticipantResult]] = set(futures)
             while pending:

@@ -146,7 +146,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ocu_server.experiment.session import run_headless
-    from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
+    from ocu_server.experiment.simulated import TaskAnsweringOperator, save_simulated_tlx
     from ocu_server.trial.runner import OPERATOR_KINDS, make_operator
 
     if args.operator not in OPERATOR_KINDS:
@@ -164,7 +164,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     kind = "idle" if rec.kind == "baseline" else args.operator
                     return TaskAnsweringOperator(make_operator(kind, arena, i), arena, rng)
                 done = run_headless(store, tr.id, factory)
-                store.save_tlx(done.id, simulated_tlx(rng))
+                save_simulated_tlx(store, done.id)
                 print(f"{code} {done.condition}: {done.status} {done.end_reason} "
                       f"t={done.sim_time_s:.1f} s", file=sys.stderr, flush=True)
     return 0

@@ -1,7 +1,8 @@
 """Per-trial metrics computed from the recorded LOG (events + samples + task rows), never from
 a live Trial, so they can be recomputed for any stored trial.
 
-Times in s (simulated), distances in m. See :func:`trial_metrics` for the list.
+Times in s (simulated), distances in m. Every metric's formula is in
+:data:`METRIC_DEFINITIONS` -- the one place export, analyze and replicate take them from.
 """
 
 from __future__ import annotations
@@ -19,14 +20,17 @@ from ocu_server.tasks.floor_plan import FloorPlanAnswer, score_floor_plan
 
 __all__ = [
     "COLLISION_PENALTY_S",
+    "METRIC_DEFINITIONS",
     "METRIC_NAMES",
     "MetricsConfig",
     "analysis_records",
     "conflicts_for_control",
     "format_metrics_table",
     "loa_time_fractions",
+    "noise_time_s",
     "study_metrics",
     "tidy_rows",
+    "tlx_note",
     "trial_metrics",
 ]
 
@@ -45,14 +49,46 @@ class MetricsConfig:
     floor_plan_threshold_m: float = 1.0
 
 
-METRIC_NAMES: tuple[str, ...] = (
-    "completed", "completion_time_s", "duration_s", "collisions", "score_s",
-    "task_count", "task_time_s", "task_errors", "task_missed",
-    "floor_plan_position_error_m", "floor_plan_path_error_m",
-    *(f"pct_{loa}" for loa in LOAS), "loa_switches",
-    *(f"loa_switches_{i}" for i in INITIATORS),
-    "conflicts", "conflicts_operator_reverts_emics", "conflicts_emics_reverts_operator",
-    "tlx_raw", "tlx_weighted")
+METRIC_DEFINITIONS: dict[str, tuple[str, str]] = {
+    # name: (unit, formula) -- per trial, from its log
+    "completed": ("0/1", "1 if a trial_end event with completed = true was logged"),
+    "completion_time_s": ("s", "t of the completed trial_end event (missing if not completed)"),
+    "duration_s": ("s", "t of the first trial_end event, else the last sample's t"),
+    "collisions": ("count", "number of collision events (one per contact episode)"),
+    "score_s": ("s", "completion_time_s + collision_penalty_s (10 s) x collisions"),
+    "task_count": ("count", "number of secondary-task prompts"),
+    "task_time_s": ("s", "mean over the trial's task series of (t of the series' last answer "
+                         "- t of its prompt)"),
+    "task_errors": ("count/series", "mean over the trial's task series of the wrong answers "
+                                    "in the series (mental rotation: wrong cards; floor plan: "
+                                    "wrong or missing labels)"),
+    "task_missed": ("count/series", "mean over the trial's task series of the items left "
+                                    "unanswered"),
+    "task_errors_total": ("count", "wrong answers summed over the trial's series"),
+    "floor_plan_position_error_m": ("m", "mean over floor-plan series of the victim and hazard "
+                                         "mark position errors"),
+    "floor_plan_path_error_m": ("m", "mean over floor-plan series of the drawn path's error"),
+    **{f"pct_{loa}": ("%", f"100 x time in LOA {loa} / trial time (samples; sample i stands "
+                           "for (t[i-1], t[i]])") for loa in LOAS},
+    "loa_switches": ("count", "number of loa_changed events (any initiator)"),
+    **{f"loa_switches_{i}": ("count", f"number of loa_changed events initiated by {i}")
+       for i in INITIATORS},
+    "conflicts": ("count", "reverts of the other agent's LOA switch within conflict_window_s "
+                           "(5 s): the next LOA change, back to the LOA it left"),
+    "conflicts_operator_reverts_emics": ("count", "conflicts where the operator reverted EMICS"),
+    "conflicts_emics_reverts_operator": ("count", "conflicts where EMICS reverted the operator"),
+    "noise_time_s": ("s", "time with laser noise active on the robot's scan (noise events, "
+                          "any source)"),
+    "dual_task_time_s": ("s", "time with a secondary task open while a route was driven "
+                              "(0 in baseline trials)"),
+    "tlx_raw": ("0-100", "raw NASA-TLX: mean of the six ratings (questionnaire; for simulated "
+                         "participants the workload model of docs/operators.md, or missing)"),
+    "tlx_weighted": ("0-100", "weighted NASA-TLX: ratings weighted by the 15 pairwise choices "
+                              "/ 15 (missing without pairs)"),
+}
+"""Every per-trial metric: (unit, formula). Export writes it as ``metric_definitions``."""
+
+METRIC_NAMES: tuple[str, ...] = tuple(METRIC_DEFINITIONS)
 
 
 def loa_time_fractions(t: np.ndarray[Any, Any], loa: np.ndarray[Any, Any]) -> dict[str, float]:
@@ -64,6 +100,50 @@ def loa_time_fractions(t: np.ndarray[Any, Any], loa: np.ndarray[Any, Any]) -> di
     total = float(dt.sum())
     return {name: (100.0 * float(dt[loa == name].sum()) / total if total > 0 else math.nan)
             for name in LOAS}
+
+
+def noise_time_s(events: Sequence[dict[str, Any]], end_t: float | None) -> float:
+    """Seconds with laser noise on (any source) from ``noise`` events, up to ``end_t`` (s)."""
+    active: set[str] = set()
+    total, since = 0.0, 0.0
+    for e in events:
+        if e["type"] != "noise":
+            continue
+        was = bool(active)
+        if e.get("active"):
+            active.add(str(e.get("source")))
+        else:
+            active.discard(str(e.get("source")))
+        if not was and active:
+            since = float(e["t"])
+        elif was and not active:
+            total += float(e["t"]) - since
+    if active and end_t is not None:
+        total += max(0.0, end_t - since)
+    return total
+
+
+def tlx_note(metrics: Sequence[dict[str, Any]]) -> str:
+    """What the TLX values of these trials are: questionnaire answers, modelled (simulated
+    participants: the workload model of docs/operators.md), or missing."""
+    trials = [m for m in metrics if m.get("kind") != "training"
+              and m.get("status") == "completed"]
+    sim = [m for m in trials if m.get("simulated")]
+    have = [m for m in trials if m.get("tlx_raw") is not None]
+    parts = []
+    if not have:
+        return "NASA-TLX: missing for all trials (no questionnaires)."
+    if sim:
+        n = sum(1 for m in sim if m.get("tlx_raw") is not None)
+        parts.append(f"NASA-TLX of {n} simulated trial(s) is MODELLED from what happened "
+                     "(workload model, docs/operators.md), not questionnaire data")
+    real = len(have) - sum(1 for m in sim if m.get("tlx_raw") is not None)
+    if real:
+        parts.append(f"{real} trial(s) have questionnaire answers")
+    missing = len(trials) - len(have)
+    if missing:
+        parts.append(f"missing for {missing} trial(s)")
+    return "; ".join(parts) + "."
 
 
 def conflicts_for_control(changes: Sequence[dict[str, Any]], window_s: float = 5.0
@@ -159,8 +239,9 @@ def _task_metrics(log: TrialLog, cfg: MetricsConfig) -> tuple[dict[str, Any], li
         return float(np.mean(v)) if v else None
 
     agg = {"task_count": len(rows), "task_time_s": _mean(times),
-           "task_errors": sum(r["errors"] or 0 for r in rows),
-           "task_missed": sum(r["missed"] or 0 for r in rows),
+           "task_errors": _mean([r["errors"] for r in rows]),
+           "task_missed": _mean([r["missed"] for r in rows]),
+           "task_errors_total": sum(r["errors"] or 0 for r in rows) if rows else None,
            "floor_plan_position_error_m": _mean(
                [r.get("victim_position_error_m") for r in fp]
                + [r.get("hazard_position_error_m") for r in fp]),
@@ -198,6 +279,14 @@ def trial_metrics(log: TrialLog, config: MetricsConfig | None = None) -> dict[st
         out[f"loa_switches_{i}"] = sum(1 for c in changes if c.get("initiator") == i)
     out.update(conflicts_for_control(changes, cfg.conflict_window_s))
     tlx = log.questionnaires.get("tlx")
+    out["noise_time_s"] = noise_time_s(ev, duration)
+    if log.trial.kind == "baseline":
+        out["dual_task_time_s"] = 0.0
+    else:
+        end = completion if completion is not None else duration
+        out["dual_task_time_s"] = sum(
+            max(0.0, min(r["t_start"] + r["time_s"], end if end is not None else math.inf)
+                - r["t_start"]) for r in rows if r["time_s"] is not None)
     out["tlx_raw"] = None if tlx is None else tlx["raw"]
     out["tlx_weighted"] = None if tlx is None else tlx["weighted"]
     out["tasks"] = rows
@@ -255,7 +344,7 @@ _TABLE_COLS: tuple[tuple[str, str, str], ...] = (
     ("participant", "participant", "s"), ("condition", "condition", "s"),
     ("status", "status", "s"), ("completion_time_s", "time_s", ".1f"),
     ("collisions", "coll", "d"), ("score_s", "score_s", ".1f"),
-    ("task_time_s", "task_s", ".1f"), ("task_errors", "task_err", "d"),
+    ("task_time_s", "task_s", ".1f"), ("task_errors", "task_err", ".1f"),
     ("pct_autonomy", "%auto", ".1f"), ("pct_teleoperation", "%teleop", ".1f"),
     ("loa_switches", "switches", "d"), ("loa_switches_operator", "by_op", "d"),
     ("loa_switches_emics", "by_emics", "d"), ("conflicts", "conflicts", "d"),

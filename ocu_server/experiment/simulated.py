@@ -1,35 +1,47 @@
 """Simulated participants for headless studies: an operator wrapper that works through the
-secondary tasks (one mental-rotation card every few seconds with a given error rate, the
-floor plan from the true placements with position noise) and a NASA-TLX answer generator.
+secondary tasks (mental-rotation cards timed and judged by the person's task model, the floor
+plan from the true placements with position noise). NASA-TLX of simulated participants comes
+from :mod:`ocu_server.operators.workload` (modelled from what happened) or is missing.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from ocu_server.arena import Arena
+from ocu_server.experiment.metrics import trial_metrics
+from ocu_server.experiment.store import Store
 from ocu_server.operators.base import Operator
-from ocu_server.tasks.mental_rotation import card_truth
-from ocu_server.tasks.tlx import SCALE_NAMES, TLX_PAIRS
+from ocu_server.operators.params import Attention
+from ocu_server.operators.task_model import card_angle_deg, card_time_s, judge
+from ocu_server.operators.workload import modelled_tlx
+from ocu_server.tasks.mental_rotation import CHOICES, card_truth
 from ocu_server.trial.types import Event, OperatorInput, TrialState
 
-__all__ = ["TaskAnsweringOperator", "simulated_tlx"]
+__all__ = ["TLX_MODES", "TaskAnsweringOperator", "TlxMode", "save_simulated_tlx"]
 
 
 class TaskAnsweringOperator:
     """Wraps a driving operator; answers task prompts itself (the inner operator's own task
-    answers are dropped). ``card_s``: seconds per card; ``error_rate``: chance of a wrong
-    card answer; floor-plan marks get Gaussian noise ``mark_sd_m`` (m)."""
+    answers are dropped). Card times and errors come from the person's ``attention`` model
+    (:mod:`ocu_server.operators.task_model`: angle-dependent time with per-card variance, error
+    rate); ``card_s`` / ``error_rate`` override them with a fixed time per card (s) / error
+    rate (tests). Floor-plan marks get Gaussian noise ``mark_sd_m`` (m)."""
 
     def __init__(self, inner: Operator, arena: Arena, rng: np.random.Generator,
-                 card_s: float = 3.4, error_rate: float = 0.1, mark_sd_m: float = 0.3) -> None:
+                 card_s: float | None = None, error_rate: float | None = None,
+                 mark_sd_m: float = 0.3, attention: Attention | None = None) -> None:
         self.inner = inner
         self.name = f"{inner.name}+tasks"
         self.arena = arena
         self.rng = rng
-        self.card_s, self.error_rate, self.mark_sd_m = card_s, error_rate, mark_sd_m
+        at = attention if attention is not None else Attention()
+        if error_rate is not None:
+            at = at.model_copy(update={"error_rate": error_rate})
+        self.attention = at
+        self.card_s, self.mark_sd_m = card_s, mark_sd_m
         self._queue: list[tuple[float, dict[str, Any]]] = []
         self._path: list[list[float]] = []
 
@@ -37,12 +49,12 @@ class TaskAnsweringOperator:
         pid = prompt["id"]
         content = prompt.get("content") or {}
         if prompt.get("kind") == "mental_rotation" and "cards" in content:
+            t_done = t + (self.attention.start_delay_s if self.card_s is None else 0.0)
             for i, card in enumerate(content["cards"]):
-                truth = card_truth(card)
-                wrong = bool(self.rng.random() < self.error_rate)
-                resp = ("different" if truth == "same" else "same") if wrong else truth
-                self._queue.append((t + (i + 1) * self.card_s,
-                                    {"id": pid, "item": i, "response": resp}))
+                resp = judge(self.attention, card_truth(card), CHOICES, self.rng)
+                t_done += (self.card_s if self.card_s is not None
+                           else card_time_s(self.attention, card_angle_deg(card), self.rng))
+                self._queue.append((t_done, {"id": pid, "item": i, "response": resp}))
         elif prompt.get("kind") == "floor_plan":
             area = content.get("area")
             sc = self.arena.scenario
@@ -59,7 +71,8 @@ class TaskAnsweringOperator:
             self._queue.append((t + 20.0, {"id": pid, "victims": vic, "hazards": haz,
                                            "path": path}))
         else:
-            self._queue.append((t + self.card_s, {"id": pid, "end": True}))
+            self._queue.append((t + (self.card_s if self.card_s is not None else card_time_s(
+                self.attention, None, self.rng)), {"id": pid, "end": True}))
 
     def act(self, state: TrialState, events: list[Event]) -> OperatorInput:
         self._path.append([round(state.pose.x, 3), round(state.pose.y, 3)])
@@ -74,13 +87,21 @@ class TaskAnsweringOperator:
                              loa=inp.loa, task_answer=answer)
 
 
-def simulated_tlx(rng: np.random.Generator, mean: float = 40.0, sd: float = 15.0,
-                  with_pairs: bool = True) -> dict[str, Any]:
-    """A plausible TLX answer: ratings ~ N(mean, sd) rounded to steps of 5, random pairs."""
-    ratings = {s: int(np.clip(5 * round(float(rng.normal(mean, sd)) / 5), 0, 100))
-               for s in SCALE_NAMES}
-    out: dict[str, Any] = {"ratings": ratings}
-    if with_pairs:
-        out["pairs"] = [{"a": a, "b": b, "choice": a if rng.random() < 0.5 else b}
-                        for a, b in TLX_PAIRS]
-    return out
+TlxMode = Literal["model", "none"]
+TLX_MODES: tuple[str, ...] = ("model", "none")
+
+
+def save_simulated_tlx(store: Store, trial_id: int, mode: TlxMode = "model") -> bool:
+    """The NASA-TLX of a simulated participant's finished trial: with ``mode`` "model" the
+    workload model's ratings (:func:`ocu_server.operators.workload.modelled_tlx`, from the
+    trial's own metrics, no randomness) are stored; with "none" nothing (TLX missing).
+    Baseline trials (the task alone, no driving) get none. Returns whether one was stored."""
+    if mode == "none":
+        return False
+    if mode != "model":
+        raise ValueError(f"unknown TLX mode {mode!r}; choose one of {', '.join(TLX_MODES)}")
+    log = store.load_log(trial_id)
+    if log.trial.kind == "baseline":
+        return False
+    store.save_tlx(trial_id, modelled_tlx(trial_metrics(log)))
+    return True

@@ -39,6 +39,7 @@ from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
 from ocu_server.operators.base import route_goal, same_goal
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.perception import Planners, PrivateMap, path_length
+from ocu_server.operators.task_model import MIN_CARD_S, card_angle_deg, card_time_s, judge
 from ocu_server.switching import Loa, policy_for
 from ocu_server.tasks.mental_rotation import CHOICES, card_truth
 from ocu_server.trial.types import Event, OperatorInput, TrialState
@@ -48,7 +49,6 @@ F64Array = npt.NDArray[np.float64]
 TELEOP, AUTO, STOP = Loa.TELEOPERATION.value, Loa.AUTONOMY.value, Loa.STOP.value
 _FRONT_X_M = 0.22        # the robot's front edge, base frame (m)
 _HALF_WIDTH_M = 0.28     # half the footprint width (0.21) plus a person's margin (m)
-_MIN_CARD_S = 0.8        # nobody judges a card faster (s)
 _DETOUR_REACHED_M = 0.35
 _LOOK_W = 0.4            # turn rate while looking around at a detour point (rad/s)
 _NUDGE_HALF_M = 0.32     # half width of the strip ahead the person keeps clear (m)
@@ -151,6 +151,9 @@ class HumanOperator:
         self._last_progress_t = -math.inf
         self._started = False
         self._backup_until = -math.inf
+        self._back_at = -math.inf         # end of the resumption lag after a task (s)
+        self._trouble_seen_t = -math.inf  # last time the person saw a reason to stay (s)
+        self._handback_wait = 0.0
 
     # -- the Operator protocol ---------------------------------------------------------------
     def act(self, state: TrialState, events: list[Event]) -> OperatorInput:
@@ -193,6 +196,25 @@ class HumanOperator:
         mean = self.params.switching.handback_after_s
         return float(self._rng_switch.gamma(4.0, mean / 4.0)) if mean > 0.0 else 0.0
 
+    def _load(self) -> float:
+        """Secondary-task load in [0, 1]: 1 while working on a task, else 0."""
+        return 1.0 if self._task is not None else 0.0
+
+    def _wants(self, state: TrialState) -> str:
+        """The LOA this person's own decision rules choose now (used to judge a switcher's
+        switch, whose alarm makes them look at the OCU): autonomy while busy with a task,
+        teleoperation while on a detour or seeing trouble (a degraded scan, trouble already
+        noticed), else the preferred LOA."""
+        sw = self.params.switching
+        if self._task is not None:
+            return AUTO  # busy: autonomy is what lets them do the task
+        if self._detour is not None or self._detour_recent(state.t):
+            return TELEOP
+        if state.noise_active or (self._trouble_since is not None
+                                  and state.t - self._trouble_since >= self._notice_after):
+            return TELEOP  # the alert made them look: they see the degraded scan / the trouble
+        return sw.preferred_loa
+
     def _handle_events(self, state: TrialState, events: list[Event]) -> None:
         sw = self.params.switching
         for ev in events:
@@ -212,6 +234,7 @@ class HumanOperator:
     def _on_loa_changed(self, state: TrialState, ev: Event) -> None:
         sw, co = self.params.switching, self.params.compliance
         new, previous = str(ev.data.get("new")), str(ev.data.get("previous"))
+        wanted = self._wants(state)  # judged before this change resets the trouble watch
         self._loa_since = ev.t
         self._progress.clear()
         self._trouble_since = None
@@ -220,8 +243,8 @@ class HumanOperator:
             self._pending = None
         self._return_at = None
         if new != sw.preferred_loa and new != STOP:
-            self._return_at = ev.t + self._handback_delay()
-        exploring = self._detour is not None or self._detour_recent(ev.t)
+            self._return_at = ev.t  # returns once the reason is gone (see _decide_loa)
+            self._handback_wait = self._handback_delay()
         if new == AUTO and self._detour is not None:
             self._detour = None  # the robot drives itself now: the detour is abandoned
             self._last_detour_end = ev.t
@@ -230,14 +253,8 @@ class HumanOperator:
         self.stats.emics_switches += 1
         if not self._can_switch(state) or previous == STOP:
             return
-        if self._task is not None and new == AUTO:
-            p = co.accept_prob_busy
-        elif exploring and new == AUTO:
-            p = co.accept_prob_exploring
-        else:
-            p = co.accept_prob
-        if float(self._rng_comply.random()) < p:
-            return
+        if new == wanted or previous != wanted:
+            return  # agrees with the person's own choice (or reverting would not give it)
         delay = self._draw(self._rng_comply, co.revert_delay_s, co.revert_delay_sd_s)
         self._pending = _Pending(ev.t + delay, previous, "revert")
         self._return_at = None
@@ -270,17 +287,23 @@ class HumanOperator:
         kind = str(ev.data.get("kind", ""))
         n = at.items_per_series
         truths: list[str | None] = [None] * n
+        angles: list[float | None] = [None] * n
         per_item = isinstance(content, dict)
         if per_item and kind == "mental_rotation":
             cards = list(content.get("cards", []))  # type: ignore[union-attr]
             truths = [card_truth(c) for c in cards]
+            angles = [card_angle_deg(c) for c in cards]
             n = len(cards)
         elif per_item:
             n = int(ev.data.get("n_items", 1))
             truths = [None] * n
-        cards_s = self._rng_task.normal(at.item_time_s, at.item_time_sd_s, n)
-        if per_item and kind != "mental_rotation":
-            cards_s = cards_s * (at.items_per_series / max(n, 1))  # one form: a series' time
+        if kind == "floor_plan":  # one form: its items (marks) take floor_plan_item_s each
+            base = at.model_copy(update={"card_base_s": at.floor_plan_item_s,
+                                         "card_response_s": 0.0})
+            form_s = sum(card_time_s(base, 0.0, self._rng_task) for _ in range(max(n, 1)))
+            cards_s = [form_s / max(n, 1)] * n
+        else:
+            cards_s = [card_time_s(at, a, self._rng_task) for a in angles]
         choices = tuple(str(c) for c in ev.data.get("choices") or CHOICES)
         start = at.start_delay_s
         delegate = sw.delegate_for_tasks and self._can_switch(state) and state.loa == TELEOP
@@ -289,7 +312,7 @@ class HumanOperator:
             if self._pending is None or self._pending.reason != "revert":
                 self._pending = _Pending(ev.t + sw.delegate_delay_s, AUTO, "task")
         self._task = _Task(str(ev.data["id"]), kind, ev.t, ev.t + start,
-                           [float(x) for x in np.maximum(cards_s, _MIN_CARD_S)], truths,
+                           [max(float(x), MIN_CARD_S) for x in cards_s], truths,
                            per_item, choices if len(choices) >= 2 else CHOICES)
         self._drive_in_task = at.drive_during_task
         self._detour = None
@@ -299,10 +322,10 @@ class HumanOperator:
         truth = task.truths[len(task.responses)]
         if truth is None:
             truth = task.choices[int(self._rng_task.integers(2))]
-        if float(self._rng_task.random()) < self.params.attention.error_rate:
+        answer = judge(self.params.attention, truth, task.choices, self._rng_task)
+        if answer != truth:
             self.stats.card_errors += 1
-            return task.choices[1] if truth == task.choices[0] else task.choices[0]
-        return truth
+        return answer
 
     def _work_on_task(self, state: TrialState, dt: float) -> dict[str, object] | None:
         task = self._task
@@ -333,10 +356,13 @@ class HumanOperator:
         self._task = None
         self.stats.tasks_answered += 1
         sw = self.params.switching
+        # resumption lag: back on the robot (stick, decisions) only after re-reading the scene
+        self._back_at = state.t + self.params.attention.resumption_lag_s
         if (self._can_switch(state) and state.loa != sw.preferred_loa and state.loa != STOP
                 and (self._pending is None or self._pending.reason != "revert")):
             self._return_at = None
-            self._pending = _Pending(state.t + sw.resume_delay_s, sw.preferred_loa, "task done")
+            self._pending = _Pending(self._back_at + sw.resume_delay_s, sw.preferred_loa,
+                                     "task done")
 
     # -- noticing autonomy trouble -----------------------------------------------------------
     def _track_progress(self, state: TrialState) -> None:
@@ -392,7 +418,7 @@ class HumanOperator:
             if self._autonomy_trouble(state):
                 if self._trouble_since is None:
                     self._trouble_since = t
-                    factor = self.params.attention.monitor_factor if busy else 1.0
+                    factor = 1.0 + (self.params.attention.monitor_factor - 1.0) * self._load()
                     self._notice_after = factor * self._draw(self._rng_notice, sw.notice_delay_s,
                                                              sw.notice_delay_sd_s)
                 if (t - self._trouble_since >= self._notice_after
@@ -402,10 +428,14 @@ class HumanOperator:
                         self._drive_in_task = True  # takes the stick while still on the task
             else:
                 self._trouble_since = None
+        if state.noise_active or busy or self._trouble_since is not None or state.in_contact:
+            self._trouble_seen_t = t  # a reason to stay where they are (hand-back waits)
         if self._pending is None and not busy and state.loa in (TELEOP, AUTO):
             dwell_ok = t - self._loa_since >= sw.min_dwell_s
-            if (self._return_at is not None and t >= self._return_at and dwell_ok
-                    and state.loa != sw.preferred_loa and self._detour is None):
+            ret = self._return_at if self._return_at is not None else -math.inf
+            clear_since = max(self._trouble_seen_t, ret, self._back_at)
+            if (self._return_at is not None and t - clear_since >= self._handback_wait
+                    and dwell_ok and state.loa != sw.preferred_loa and self._detour is None):
                 self._pending = _Pending(t, sw.preferred_loa, "preferred")
             elif (dwell_ok and sw.switch_rate_per_min > 0.0 and self._detour is None
                   and state.goal_status == "active"
@@ -445,6 +475,8 @@ class HumanOperator:
             return None
         if in_task and not self._drive_in_task:
             return Twist2D(0.0, 0.0)  # hands off the stick while doing the cards
+        if state.t < self._back_at - 1e-9:
+            return Twist2D(0.0, 0.0)  # resumption lag: not yet back on the robot
         goal = route_goal(self.arena, state)
         if goal is None:
             return Twist2D(0.0, 0.0)

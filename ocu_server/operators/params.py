@@ -6,8 +6,10 @@ task takes their attention (:class:`Attention`), when they switch LOA themselves
 often they leave the expert's path on purpose (:class:`Exploration`). Units: m, m/s, rad, rad/s,
 s, probabilities in [0, 1], rates per minute of simulated time.
 
-The defaults are an average participant of the 2017 study (``shared/reference/EMICS.md``); how
-each was chosen is in ``docs/operators.md``. A population of people is
+Every default has a provenance in ``docs/operators.md``: the seed study's *method* (robot,
+pad, task design), a cited human-factors result, or a stated assumption. None is chosen from
+the seed study's *results* (completion times, switch counts, % autonomy, task times, TLX): those
+are what a simulated study is checked against (``ocu-sim replicate``). A population of people is
 :class:`~ocu_server.operators.population.PopulationModel`.
 """
 
@@ -25,7 +27,7 @@ class TeleopSkill(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    speed_mps: float = Field(0.37, gt=0.0, le=0.4,
+    speed_mps: float = Field(0.36, gt=0.0, le=0.4,
                              description="preferred cruise speed on a straight, m/s")
     min_turn_speed_frac: float = Field(
         0.3, ge=0.0, le=1.0, description="fraction of the cruise speed kept while turning "
@@ -70,16 +72,33 @@ class Attention(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     items_per_series: int = Field(10, ge=1, le=100,
-                                  description="cards per secondary-task series, count")
-    item_time_s: float = Field(3.4, gt=0.0, le=60.0,
-                               description="mean time to judge one card, s")
-    item_time_sd_s: float = Field(1.9, ge=0.0, le=30.0,
-                                  description="std of the time per card (a 10-card series: "
-                                              "sd x sqrt(10) ~ 6 s), s")
+                                  description="cards per secondary-task series without task "
+                                              "content, count")
+    card_base_s: float = Field(1.0, gt=0.0, le=30.0,
+                               description="time per card at 0 deg rotation (encoding, "
+                                           "comparison, response), s")
+    rotation_rate_deg_s: float = Field(60.0, gt=1.0, le=1000.0,
+                                       description="mental rotation rate: the card time grows "
+                                                   "by angle / rate, deg/s")
+    card_response_s: float = Field(0.5, ge=0.0, le=30.0,
+                                   description="saying the answer and moving to the next card, "
+                                               "s")
+    card_time_cv: float = Field(0.3, ge=0.0, le=2.0,
+                                description="coefficient of variation of a card's time "
+                                            "(log-normal, per card), 1")
+    default_angle_deg: float = Field(120.0, ge=0.0, le=180.0,
+                                     description="rotation angle assumed for an item without "
+                                                 "card content, deg")
+    floor_plan_item_s: float = Field(6.0, gt=0.0, le=120.0,
+                                     description="time per item marked on a floor plan "
+                                                 "(victim, hazard, path), s")
     start_delay_s: float = Field(0.5, ge=0.0, le=30.0,
                                  description="from the prompt to starting the first card (reading "
                                              "it, taking the hand off the stick), s")
-    error_rate: float = Field(0.1, ge=0.0, le=1.0,
+    resumption_lag_s: float = Field(2.0, ge=0.0, le=30.0,
+                                    description="after the last answer, time before the person "
+                                                "is back on the robot (stick, LOA decisions), s")
+    error_rate: float = Field(0.03, ge=0.0, le=1.0,
                               description="probability of a wrong answer per card, 1")
     drive_during_task: bool = Field(
         False, description="keeps driving (degraded) while doing the task in teleoperation; "
@@ -98,7 +117,8 @@ class Attention(BaseModel):
                                                      "same time, 1")
     monitor_factor: float = Field(3.0, ge=1.0, le=20.0,
                                   description="how much slower the person notices autonomy "
-                                              "trouble while busy with the task, 1")
+                                              "trouble at full secondary-task load (the delay "
+                                              "is x (1 + (factor - 1) x load)), 1")
 
 
 class SwitchingStyle(BaseModel):
@@ -115,9 +135,9 @@ class SwitchingStyle(BaseModel):
                                                        "secondary task")
     delegate_delay_s: float = Field(1.5, ge=0.0, le=30.0,
                                     description="from the task prompt to pressing autonomy, s")
-    resume_delay_s: float = Field(1.5, ge=0.0, le=30.0,
-                                  description="from answering the task to going back to the "
-                                              "preferred LOA, s")
+    resume_delay_s: float = Field(0.5, ge=0.0, le=30.0,
+                                  description="after the resumption lag, the time to press the "
+                                              "preferred LOA's button, s")
     notice_delay_s: float = Field(2.0, ge=0.0, le=60.0,
                                   description="mean time to notice autonomy trouble once it is "
                                               "there (stall, reversing, slow progress, aborted "
@@ -136,11 +156,13 @@ class SwitchingStyle(BaseModel):
     slow_progress_mps: float = Field(0.12, ge=0.0, le=0.4,
                                      description="getting closer to the goal (along the map's "
                                                  "path) slower than this is trouble, m/s")
-    handback_after_s: float = Field(12.0, ge=0.0, le=600.0,
-                                    description="mean time spent in the non-preferred LOA (after "
-                                                "a take-over or a spontaneous switch) before "
-                                                "returning to the preferred one, s")
-    switch_rate_per_min: float = Field(1.0, ge=0.0, le=30.0,
+    handback_after_s: float = Field(5.0, ge=0.0, le=600.0,
+                                    description="mean time the reason for being in the "
+                                                "non-preferred LOA must have been gone (no "
+                                                "visible laser noise, no trouble, no task) "
+                                                "before the person returns to the preferred one "
+                                                "(gamma, shape 4), s")
+    switch_rate_per_min: float = Field(0.0, ge=0.0, le=30.0,
                                        description="rate of spontaneous switches to the other "
                                                    "LOA (Poisson), 1/min")
     min_dwell_s: float = Field(6.0, ge=0.0, le=120.0,
@@ -149,18 +171,15 @@ class SwitchingStyle(BaseModel):
 
 
 class Compliance(BaseModel):
-    """How the person reacts to a switch by the switcher (EMICS; modes ``mi``, ``ri``)."""
+    """How the person reacts to a switch by the switcher (EMICS; modes ``mi``, ``ri``).
+
+    A switch is kept when it agrees with the LOA the person's own decision rules would choose
+    at that moment (autonomy while busy with a task; teleoperation while they see trouble; their
+    preferred LOA otherwise; never autonomy while on a deliberate detour); otherwise the person
+    switches back after the revert delay, where the mode permits it."""
 
     model_config = ConfigDict(extra="forbid")
 
-    accept_prob: float = Field(0.8, ge=0.0, le=1.0,
-                               description="probability of keeping a switcher's switch, 1")
-    accept_prob_busy: float = Field(1.0, ge=0.0, le=1.0,
-                                    description="... when it hands over to autonomy while the "
-                                                "person is busy with a secondary task, 1")
-    accept_prob_exploring: float = Field(0.2, ge=0.0, le=1.0,
-                                         description="... when it takes control while the person "
-                                                     "is deliberately off the path (detour), 1")
     revert_delay_s: float = Field(2.5, ge=0.0, le=60.0,
                                   description="mean time from the switch to switching back when "
                                               "not accepting (alarm, speech ~1.2 s, decision), s")

@@ -89,24 +89,23 @@ def _n(mean: float, sd: float, low: float, high: float) -> Normal:
 
 
 def default_distributions() -> dict[str, Distribution]:
-    """Spread across people around the defaults (see ``docs/operators.md``)."""
+    """Spread across people around the defaults; every spread is an assumption (see the
+    provenance table of ``docs/operators.md``), none is fitted to the seed study's results."""
     return {
-        "teleop.speed_mps": _n(0.37, 0.03, 0.25, 0.4),
+        "teleop.speed_mps": _n(0.36, 0.03, 0.25, 0.4),
         "teleop.reaction_time_s": _n(0.4, 0.1, 0.2, 0.9),
         "teleop.steering_noise": _n(0.08, 0.03, 0.0, 0.2),
         "teleop.lookahead_m": _n(0.6, 0.08, 0.4, 0.9),
-        "attention.item_time_s": _n(3.4, 0.45, 2.2, 5.0),
-        "attention.error_rate": _n(0.1, 0.06, 0.0, 0.35),
-        "attention.drive_during_task": Bernoulli(p=0.2),
-        "switching.preferred_loa": Choice(options=["autonomy", "teleoperation"],
-                                          weights=[0.65, 0.35]),
-        "switching.delegate_for_tasks": Bernoulli(p=0.85),
+        "attention.rotation_rate_deg_s": _n(60.0, 15.0, 30.0, 120.0),
+        "attention.card_base_s": _n(1.0, 0.2, 0.5, 2.0),
+        "attention.error_rate": _n(0.03, 0.02, 0.0, 0.15),
+        "attention.resumption_lag_s": _n(2.0, 0.7, 0.5, 5.0),
+        "attention.drive_during_task": Bernoulli(p=0.5),
+        "switching.preferred_loa": Choice(options=["autonomy", "teleoperation"]),
+        "switching.delegate_for_tasks": Bernoulli(p=0.5),
         "switching.delegate_delay_s": _n(1.5, 0.5, 0.5, 4.0),
         "switching.notice_delay_s": _n(2.0, 0.8, 0.5, 6.0),
-        "switching.handback_after_s": _n(12.0, 5.0, 3.0, 40.0),
-        "switching.switch_rate_per_min": _n(1.0, 0.5, 0.0, 2.5),
-        "compliance.accept_prob": _n(0.8, 0.15, 0.2, 1.0),
-        "compliance.accept_prob_exploring": _n(0.2, 0.15, 0.0, 0.8),
+        "switching.handback_after_s": _n(5.0, 2.0, 1.0, 15.0),
         "compliance.revert_delay_s": _n(2.5, 0.8, 1.2, 6.0),
         "exploration.detour_rate_per_min": _n(0.3, 0.2, 0.0, 1.2),
         "exploration.detour_distance_m": _n(1.5, 0.4, 0.6, 3.0),
