@@ -183,6 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     from ocu_server.experiment.analysis_cli import add_analysis_commands
 
     add_analysis_commands(sub)
+    from ocu_server.experiment.replicate_cli import add_replicate_command
+
+    add_replicate_command(sub)
     return parser
 
 

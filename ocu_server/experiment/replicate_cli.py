@@ -1,0 +1,54 @@
+"""``ocu-sim replicate``: the seed study's published results beside a simulated run."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from ocu_server.experiment.cli import StudyCliError, handle_user_errors
+
+__all__ = ["add_replicate_command"]
+
+
+def _cmd_replicate(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.replicate import replicate
+    from ocu_server.experiment.simulated import TLX_MODES
+    from ocu_server.trial.runner import OPERATOR_KINDS
+
+    if args.participants < 1:
+        raise StudyCliError(f"--participants must be >= 1, got {args.participants}")
+    if args.workers < 1:
+        raise StudyCliError(f"--workers must be >= 1, got {args.workers}")
+    if args.operator not in OPERATOR_KINDS:
+        raise StudyCliError(f"unknown operator {args.operator!r}; choose one of "
+                            f"{', '.join(OPERATOR_KINDS)}")
+    if args.tlx not in TLX_MODES:
+        raise StudyCliError(f"unknown --tlx {args.tlx!r}; choose one of {', '.join(TLX_MODES)}")
+    t0 = time.monotonic()
+    rep = replicate(args.study, args.participants, seed=args.seed, workers=args.workers,
+                    out=args.out, db=args.db, published=args.published, tlx=args.tlx,
+                    operator=args.operator, progress=not args.no_progress)
+    print(rep.markdown())
+    print(f"wrote {args.out}/replication.md and replication.json; wall time "
+          f"{time.monotonic() - t0:.1f} s")
+    return 0
+
+
+def add_replicate_command(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add ``replicate`` to the ``ocu-sim`` subcommands."""
+    r = sub.add_parser("replicate", help="run a shipped study with simulated participants and "
+                                         "compare with its published results")
+    r.add_argument("study", help="shipped study (experiment1) or a study YAML path")
+    r.add_argument("--participants", type=int, default=16, metavar="N")
+    r.add_argument("--workers", type=int, default=1, metavar="W", help="worker processes")
+    r.add_argument("--seed", type=int, default=None, metavar="S", help="study seed")
+    r.add_argument("--out", required=True, metavar="DIR", help="report directory")
+    r.add_argument("--db", default=None, metavar="PATH",
+                   help="keep the study in this database (default: a temporary one)")
+    r.add_argument("--published", default=None, metavar="FILE.yaml",
+                   help="published table (default: <study>_published.yaml beside the study)")
+    r.add_argument("--tlx", default="model", metavar="MODE",
+                   help="simulated NASA-TLX: model (workload model, default) or none")
+    r.add_argument("--operator", default="human", help="simulated operator model")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.set_defaults(func=handle_user_errors(_cmd_replicate))
