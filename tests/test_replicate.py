@@ -13,7 +13,6 @@ from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.replicate import (
     PublishedStat,
     check_metric,
-    format_markdown,
     resolve_study,
     shipped_studies,
 )
@@ -75,10 +74,14 @@ def test_replicate_cli_writes_an_honest_report(tmp_path: Path,
     assert ct["pairs"][0]["published_dir"] == ">"
     assert "| HI | 60.0 (5.0) |" in md
     assert not list(tmp_path.glob("*.sqlite3"))  # a temporary database unless --db
-    # TLX missing on request: the report says so
-    rc = main(["replicate", str(tmp_path / "mini.yaml"), "--participants", "2", "--seed", "3",
-               "--out", str(out), *fast, "--tlx", "none",
-               "--db", str(tmp_path / "kept.sqlite3")])
-    assert rc == 0 and (tmp_path / "kept.sqlite3").exists()
-    assert "missing for all trials" in capsys.readouterr().out
-    assert format_markdown  # (the module's formatter is public for the report text)
+
+
+def test_tlx_note_says_modelled_or_missing() -> None:
+    from ocu_server.experiment.metrics import tlx_note
+
+    rows = [{"kind": "condition", "status": "completed", "simulated": True, "tlx_raw": None}]
+    assert "missing for all trials" in tlx_note(rows)
+    rows[0]["tlx_raw"] = 30.0
+    assert "MODELLED" in tlx_note(rows)
+    rows[0]["simulated"] = False
+    assert "questionnaire answers" in tlx_note(rows)

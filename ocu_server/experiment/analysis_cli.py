@@ -58,14 +58,20 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from ocu_server.experiment.metrics import analysis_records, study_metrics
+    from ocu_server.experiment.metrics import (
+        analysis_records,
+        study_metrics,
+        tlx_note,
+        write_metric_definitions,
+    )
     from ocu_server.experiment.report import analyze_to_dir
     from ocu_server.experiment.store import Store
 
     with Store(_db_path(args)) as store:
         store.get_study(args.study)
-        records = analysis_records(study_metrics(store, args.study),
-                                   include_baseline=not args.no_baseline)
+        rows = study_metrics(store, args.study)
+        records = analysis_records(rows, include_baseline=not args.no_baseline)
+    print(tlx_note(rows))  # modelled, questionnaire or missing: say which
     if not records:
         raise StudyCliError(f"study {args.study!r} has no completed trials to analyse")
     metrics = None
@@ -78,6 +84,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
                                 f"{', '.join(sorted(known))}")
     out = Path(args.out) if args.out else Path(f"analysis_{args.study}")
     _, paths = analyze_to_dir(records, out, metrics=metrics, title=f"Study {args.study}")
+    paths["definitions"] = write_metric_definitions(
+        out / "definitions.md", metrics or sorted({r["metric"] for r in records}))
     for key in sorted(paths):
         print(paths[key])
     return 0

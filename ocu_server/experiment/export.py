@@ -4,7 +4,9 @@ Files (all carry ``participant``, ``condition`` and ``trial_id`` where per trial
 ``metrics`` (tidy long: participant, condition, kind, trial_id, status, metric, value),
 ``tasks`` (one row per secondary-task prompt with its scores), ``trials``, ``events``
 (data as JSON text), ``samples`` (the time series), ``task_items``, ``task_answers``,
-``tlx`` (long: one row per scale with rating and weight, plus raw/weighted rows).
+``tlx`` (long: one row per scale with rating and weight, plus raw/weighted rows),
+``metric_definitions`` (metric, unit, formula: :data:`~ocu_server.experiment.metrics.
+METRIC_DEFINITIONS`, the one place the formulas are kept).
 """
 
 from __future__ import annotations
@@ -16,14 +18,19 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ocu_server.experiment.errors import StudyError
-from ocu_server.experiment.metrics import MetricsConfig, study_metrics, tidy_rows
+from ocu_server.experiment.metrics import (
+    METRIC_DEFINITIONS,
+    MetricsConfig,
+    study_metrics,
+    tidy_rows,
+)
 from ocu_server.experiment.store import SAMPLE_COLUMNS, Store, TrialRecord
 
 __all__ = ["EXPORT_TABLES", "export_study"]
 
 ExportFormat = Literal["csv", "parquet"]
 EXPORT_TABLES = ("metrics", "tasks", "trials", "events", "samples", "task_items",
-                 "task_answers", "tlx")
+                 "task_answers", "tlx", "metric_definitions")
 _ID = ("participant", "condition", "kind", "trial_id")
 
 
@@ -90,6 +97,8 @@ def _tables(store: Store, study: str, trials: Sequence[TrialRecord],
             yield (*_ids(tr), "weighted_tlx", r[3], None)
 
     yield "tlx", [*_ID, "scale", "value", "weight"], tlx_rows()
+    yield "metric_definitions", ["metric", "unit", "definition"], (
+        [name, unit, formula] for name, (unit, formula) in METRIC_DEFINITIONS.items())
 
 
 def export_study(store: Store, study: str, out_dir: str | Path, fmt: ExportFormat = "csv",

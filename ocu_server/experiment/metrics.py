@@ -11,6 +11,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ __all__ = [
     "tidy_rows",
     "tlx_note",
     "trial_metrics",
+    "write_metric_definitions",
 ]
 
 COLLISION_PENALTY_S = 10.0
@@ -100,6 +102,17 @@ def loa_time_fractions(t: np.ndarray[Any, Any], loa: np.ndarray[Any, Any]) -> di
     total = float(dt.sum())
     return {name: (100.0 * float(dt[loa == name].sum()) / total if total > 0 else math.nan)
             for name in LOAS}
+
+
+def write_metric_definitions(path: Path, metrics: Sequence[str]) -> Path:
+    """A Markdown table of the formulas of ``metrics`` (from :data:`METRIC_DEFINITIONS`)."""
+    lines = ["| metric | unit | definition |", "|---|---|---|"]
+    for m in metrics:
+        unit, formula = METRIC_DEFINITIONS.get(m, ("", "(no definition)"))
+        lines.append(f"| {m} | {unit} | {formula} |")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
 
 
 def noise_time_s(events: Sequence[dict[str, Any]], end_t: float | None) -> float:
