@@ -46,7 +46,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     try:
         res = run_batch(_db_path(args), definition, args.participants, seed=args.seed,
                         workers=args.workers, operator=args.operator, prefix=args.prefix,
-                        progress=bar)
+                        progress=bar, tlx=args.tlx)
     finally:
         if bar is not None:
             bar.close()
@@ -132,6 +132,8 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
                    help="study seed (trials and population draws; default: the file's)")
     b.add_argument("--operator", default="human", help="simulated operator model")
     b.add_argument("--prefix", default="SIM", help="participant code prefix")
+    b.add_argument("--tlx", choices=["model", "none"], default="model",
+                   help="simulated NASA-TLX: the workload model (default) or none (missing)")
     b.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     _db_arg(b)
     b.set_defaults(func=handle_user_errors(_cmd_batch))
