@@ -74,6 +74,8 @@ def test_replicate_cli_writes_an_honest_report(tmp_path: Path,
     assert ct["pairs"][0]["published_dir"] == ">"
     assert "| HI | 60.0 (5.0) |" in md
     assert not list(tmp_path.glob("*.sqlite3"))  # a temporary database unless --db
+    # a report without a run needs a database to read
+    assert main(["replicate", str(tmp_path / "mini.yaml"), "--out", str(out), "--no-run"]) == 2
 
 
 def test_tlx_note_says_modelled_or_missing() -> None:

@@ -139,11 +139,11 @@ def noise_time_s(events: Sequence[dict[str, Any]], end_t: float | None) -> float
 def tlx_note(metrics: Sequence[dict[str, Any]]) -> str:
     """What the TLX values of these trials are: questionnaire answers, modelled (simulated
     participants: the workload model of docs/operators.md), or missing."""
-    trials = [m for m in metrics if m.get("kind") != "training"
+    trials = [m for m in metrics if m.get("kind") not in ("training", "baseline")
               and m.get("status") == "completed"]
     sim = [m for m in trials if m.get("simulated")]
     have = [m for m in trials if m.get("tlx_raw") is not None]
-    parts = []
+    parts: list[str] = []
     if not have:
         return "NASA-TLX: missing for all trials (no questionnaires)."
     if sim:
@@ -156,7 +156,7 @@ def tlx_note(metrics: Sequence[dict[str, Any]]) -> str:
     missing = len(trials) - len(have)
     if missing:
         parts.append(f"missing for {missing} trial(s)")
-    return "; ".join(parts) + "."
+    return "; ".join(parts) + " (training and baseline trials not counted)."
 
 
 def conflicts_for_control(changes: Sequence[dict[str, Any]], window_s: float = 5.0

@@ -240,8 +240,8 @@ def check_metric(metric: str, published: dict[str, PublishedStat],
             mc.notes.extend(ma.notes)
             if ma.error:
                 mc.notes.append(f"ANOVA undefined: {ma.error}")
-        except StatsError as exc:
-            mc.notes.append(f"no ANOVA: {exc}")
+        except (StatsError, ArithmeticError) as exc:  # e.g. too few participants
+            mc.notes.append(f"no ANOVA: {exc or type(exc).__name__}")
     pub_conds = [c for c in design_conditions if c in published]
     for a, b in itertools.combinations(pub_conds, 2):
         d_pub = published[a].mean - published[b].mean
@@ -263,40 +263,63 @@ def check_metric(metric: str, published: dict[str, PublishedStat],
 def replicate(study: str, participants: int, *, seed: int | None = None, workers: int = 1,
               out: str | Path, db: str | Path | None = None, published: str | None = None,
               executor: Executor | None = None, tlx: TlxMode = "model",
-              operator: str = "human", progress: bool = True) -> Replication:
+              operator: str = "human", progress: bool = True, run: bool = True) -> Replication:
     """Run ``study`` (a shipped name or a YAML path) with ``participants`` simulated people
-    into ``db`` (a temporary database when None), write the report into ``out``."""
+    into ``db`` (a temporary database when None), write the report into ``out``. With ``run``
+    False nothing is run: the report is made from what ``db`` already holds (participants
+    with every condition completed)."""
     definition, table, _, _ = resolve_study(study, published)
     if seed is not None:
         definition = definition.model_copy(update={"seed": int(seed)})
     out_dir = Path(out).expanduser()
     out_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
+    if not run and db is None:
+        raise StudyError("bad_batch", "a report without a run needs --db")
     with tempfile.TemporaryDirectory(prefix="ocu-replicate-") as tmp:
         db_path = Path(db).expanduser() if db is not None else Path(tmp) / "study.sqlite3"
-        bar = ProgressBar(participants, "replicate") if progress else None
-        try:
-            res = run_batch(db_path, definition, participants, workers=workers,
-                            executor=executor, operator=operator, progress=bar, tlx=tlx)
-        finally:
-            if bar is not None:
-                bar.close()
+        if run:
+            bar = ProgressBar(participants, "replicate") if progress else None
+            try:
+                run_batch(db_path, definition, participants, workers=workers,
+                          executor=executor, operator=operator, progress=bar, tlx=tlx)
+            finally:
+                if bar is not None:
+                    bar.close()
         with Store(db_path) as store:
             rows = study_metrics(store, definition.name)
-    records = analysis_records(rows)
+            if not run:  # the seed the stored study ran with
+                definition = definition.model_copy(
+                    update={"seed": store.get_study(definition.name).definition.seed})
     design = [c.name for c in definition.conditions]
+    complete = _complete_participants(rows, design)
+    rows = [r for r in rows if r["participant"] in complete]
+    records = analysis_records(rows)
     checks = [check_metric(m, cells, records, design) for m, cells in table.metrics.items()]
     notes = [tlx_note(rows)]
     if table.significance:
         notes.append(table.significance)
-    rep = Replication(study=definition.name, source=table.source, participants=participants,
+    if len(complete) < participants:
+        notes.insert(0, f"only {len(complete)} of {participants} participants completed every "
+                        "condition; the report uses those")
+    n_trials = sum(1 for r in rows if r["status"] in ("completed", "aborted"))
+    rep = Replication(study=definition.name, source=table.source, participants=len(complete),
                       published_participants=table.participants, seed=definition.seed,
-                      wall_s=time.monotonic() - t0, trials=res.trials, metrics=checks,
+                      wall_s=time.monotonic() - t0, trials=n_trials, metrics=checks,
                       notes=notes, significance=table.significance)
     (out_dir / "replication.md").write_text(rep.markdown(), encoding="utf-8")
     (out_dir / "replication.json").write_text(json.dumps(rep.to_dict(), indent=1) + "\n",
                                               encoding="utf-8")
     return rep
+
+
+def _complete_participants(rows: Sequence[dict[str, Any]], design: Sequence[str]) -> set[str]:
+    """Participants with a completed trial in every design condition."""
+    done: dict[str, set[str]] = {}
+    for r in rows:
+        if r["status"] == "completed":
+            done.setdefault(r["participant"], set()).add(r["condition"])
+    return {p for p, conds in done.items() if set(design) <= conds}
 
 
 def _cell(c: dict[str, float | None] | None, ref: float) -> str:

@@ -27,7 +27,7 @@ def _cmd_replicate(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     rep = replicate(args.study, args.participants, seed=args.seed, workers=args.workers,
                     out=args.out, db=args.db, published=args.published, tlx=args.tlx,
-                    operator=args.operator, progress=not args.no_progress)
+                    operator=args.operator, progress=not args.no_progress, run=not args.no_run)
     print(rep.markdown())
     print(f"wrote {args.out}/replication.md and replication.json; wall time "
           f"{time.monotonic() - t0:.1f} s")
@@ -51,4 +51,6 @@ def add_replicate_command(sub: argparse._SubParsersAction[argparse.ArgumentParse
                    help="simulated NASA-TLX: model (workload model, default) or none")
     r.add_argument("--operator", default="human", help="simulated operator model")
     r.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    r.add_argument("--no-run", action="store_true",
+                   help="run nothing: report from what --db already holds")
     r.set_defaults(func=handle_user_errors(_cmd_replicate))
