@@ -13,12 +13,15 @@ Behaviour, per tick (see ``docs/operators.md``):
 - **teleoperation**: pure pursuit along the shortest safe path on its *private* map (the static
   map plus the unmapped obstacles it has seen), cruise speed slowed in turns and when something
   is close ahead, correlated steering noise, reaction delay;
-- **attention**: a secondary-task prompt starts a series of cards (time per card drawn per
-  card); the person lets go of the stick (or drives degraded) until the series is answered;
-- **switching** (``hi``, ``mi``): returns to its preferred LOA, delegates to autonomy for the
-  task, notices autonomy trouble (stall, reversing, slow progress, aborted goal) after a delay and
-  takes over, switches spontaneously now and then;
-- **compliance** (``mi``): keeps or reverts each switcher switch (probability, delay);
+- **attention**: a secondary-task prompt starts a series of cards (time per card from the
+  mental-rotation law of :mod:`~ocu_server.operators.task_model`); the person lets go of the
+  stick (or drives degraded) until the series is answered, then needs a resumption lag;
+- **switching** (every mode that permits it, ``hi`` and ``mi`` alike): goes to its preferred
+  LOA, delegates to autonomy for the task, notices autonomy trouble (stall, reversing, slow
+  progress, aborted goal) after a delay that grows with the task load and takes over, returns
+  to the preferred LOA once the reason is gone;
+- **compliance** (where a switcher acts): keeps a switcher switch that agrees with what its own
+  rules choose at that moment, else reverts it after a delay (no probabilities);
 - **exploration**: now and then drives a short detour to a point off the path and looks around.
 
 All randomness comes from the generator passed in (split into one stream per aspect, so that
