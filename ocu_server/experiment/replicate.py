@@ -41,7 +41,7 @@ from ocu_server.experiment.metrics import (
     study_metrics,
     tlx_note,
 )
-from ocu_server.experiment.report import fmt_df, fmt_p_cell, fmt_stat, fmt_unit, fmt_value
+from ocu_server.experiment.report import fmt_df, fmt_p, fmt_p_cell, fmt_stat, fmt_unit, fmt_value
 from ocu_server.experiment.simulated import TlxMode
 from ocu_server.experiment.stats import MetricAnalysis, StatsError, analyze
 from ocu_server.experiment.store import Store
@@ -162,6 +162,7 @@ class Replication:
     metrics: list[MetricCheck]
     notes: list[str]
     significance: str = ""
+    cpu_s: float | None = None  # CPU of the participant jobs (None: report from an existing db)
 
     @property
     def checks(self) -> list[PairCheck]:
@@ -278,11 +279,13 @@ def replicate(study: str, participants: int, *, seed: int | None = None, workers
         raise StudyError("bad_batch", "a report without a run needs --db")
     with tempfile.TemporaryDirectory(prefix="ocu-replicate-") as tmp:
         db_path = Path(db).expanduser() if db is not None else Path(tmp) / "study.sqlite3"
+        cpu_s: float | None = None
         if run:
             bar = ProgressBar(participants, "replicate") if progress else None
             try:
-                run_batch(db_path, definition, participants, workers=workers,
-                          executor=executor, operator=operator, progress=bar, tlx=tlx)
+                cpu_s = run_batch(db_path, definition, participants, workers=workers,
+                                  executor=executor, operator=operator, progress=bar,
+                                  tlx=tlx).cpu_s
             finally:
                 if bar is not None:
                     bar.close()
@@ -306,7 +309,7 @@ def replicate(study: str, participants: int, *, seed: int | None = None, workers
     rep = Replication(study=definition.name, source=table.source, participants=len(complete),
                       published_participants=table.participants, seed=definition.seed,
                       wall_s=time.monotonic() - t0, trials=n_trials, metrics=checks,
-                      notes=notes, significance=table.significance)
+                      notes=notes, significance=table.significance, cpu_s=cpu_s)
     (out_dir / "replication.md").write_text(rep.markdown(), encoding="utf-8")
     (out_dir / "replication.json").write_text(json.dumps(rep.to_dict(), indent=1) + "\n",
                                               encoding="utf-8")
@@ -322,10 +325,11 @@ def _complete_participants(rows: Sequence[dict[str, Any]], design: Sequence[str]
     return {p for p, conds in done.items() if set(design) <= conds}
 
 
-def _cell(c: dict[str, float | None] | None, ref: float) -> str:
+def _cell(c: dict[str, float | None] | None) -> str:
     if c is None or c.get("mean") is None:
         return "–"
     mean = float(c["mean"] or 0.0)
+    ref = mean
     sd = c.get("sd")
     return fmt_value(mean, ref) + ("" if sd is None else f" ({fmt_value(float(sd), ref)})")
 
@@ -337,7 +341,8 @@ def format_markdown(rep: Replication) -> str:
     lines = [f"# Replication of {rep.study}", "",
              f"Published: {rep.source} (n = {rep.published_participants}).",
              f"Simulated: {rep.participants} participants, seed {rep.seed}, {rep.trials} trials, "
-             f"{rep.wall_s:.0f} s wall.", "",
+             + (f"{rep.wall_s:.0f} s wall, {rep.cpu_s:.0f} s CPU." if rep.cpu_s is not None
+                else "report from an existing database (no run)."), "",
              "A check, not a target: no operator parameter was set from these published values "
              "(docs/operators.md). A direction *holds* when the simulated mean difference has "
              "the sign of the published one; p is the simulated Fisher LSD test.", "",
@@ -350,19 +355,17 @@ def format_markdown(rep: Replication) -> str:
         lines.append("")
     lines.extend(f"Note: {n}" for n in rep.notes)
     for m in rep.metrics:
-        ref = max((abs(float(v)) for c in m.published.values()
-                   if (v := c.get("mean")) is not None), default=0.0)
         lines += ["", f"## {m.metric} ({m.unit})", "", f"Definition: {m.definition}.", "",
                   "| condition | published mean (SD) | simulated mean (SD) | n |",
                   "|---|---|---|---|"]
         for c in m.published:
             s = m.simulated.get(c)
             n = "–" if s is None else str(round(s.get("n") or 0))
-            lines.append(f"| {c} | {_cell(m.published.get(c), ref)} | {_cell(s, ref)} | {n} |")
+            lines.append(f"| {c} | {_cell(m.published.get(c))} | {_cell(s)} | {n} |")
         a = m.anova
         if a is not None:
             lines += ["", f"Simulated ANOVA: F({fmt_df(a['df1'])}, {fmt_df(a['df2'])}) = "
-                      f"{fmt_stat(a['f'])}, p = {fmt_p_cell(a['p'])}, η²p = "
+                      f"{fmt_stat(a['f'])}, {fmt_p(a['p'])}, η²p = "
                       f"{fmt_unit(a['np2'])}{' (GG)' if a['corrected'] else ''}."]
         if m.pairs:
             lines += ["", "| pair | published | simulated (diff) | LSD p | holds |",
