@@ -28,8 +28,9 @@ def main() -> None:
     held = rep.checks
     print(f"replicate experiment1: {args.participants} participants, {rep.trials} trials, "
           f"{args.workers} workers: {rep.wall_s:.1f} s wall "
-          f"({rep.trials / max(rep.wall_s, 1e-9) * 60:.1f} trials/min; parent CPU "
-          f"{time.process_time() - cpu0:.1f} s); {sum(1 for p in held if p.holds)}/{len(held)} "
+          f"({rep.trials / max(rep.wall_s, 1e-9) * 60:.1f} trials/min; workers' CPU "
+          f"{rep.cpu_s or 0.0:.1f} s, parent CPU {time.process_time() - cpu0:.1f} s); "
+          f"{sum(1 for p in held if p.holds)}/{len(held)} "
           "published directions hold")
 
 
