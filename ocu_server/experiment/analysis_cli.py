@@ -91,7 +91,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     try:
         res = run_batch(db_path(args), definition, args.participants, seed=None,
                         executor=ex, operator=args.operator, prefix=args.prefix,
-                        progress=bar)
+                        progress=bar, tlx=args.tlx)
     finally:
         if bar is not None:
             bar.close()
@@ -119,14 +119,20 @@ def metric_conditions(records: Sequence[dict[str, Any]]) -> dict[str, Sequence[s
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from ocu_server.experiment.metrics import analysis_records, study_metrics
+    from ocu_server.experiment.metrics import (
+        analysis_records,
+        study_metrics,
+        tlx_note,
+        write_metric_definitions,
+    )
     from ocu_server.experiment.report import analyze_to_dir
     from ocu_server.experiment.store import Store
 
     with Store(existing_db(args)) as store:
         store.get_study(args.study)
-        records = analysis_records(study_metrics(store, args.study),
-                                   include_baseline=not args.no_baseline)
+        rows = study_metrics(store, args.study)
+        records = analysis_records(rows, include_baseline=not args.no_baseline)
+    print(tlx_note(rows))  # modelled, questionnaire or missing: say which
     if not records:
         raise StudyCliError(f"study {args.study!r} has no completed trials to analyse")
     known = {r["metric"] for r in records}
@@ -145,6 +151,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     out = Path(args.out).expanduser() if args.out else Path(f"analysis_{args.study}")
     _, paths = analyze_to_dir(records, out, metrics=metrics, title=f"Study {args.study}",
                               metric_conditions=per)
+    paths["definitions"] = write_metric_definitions(
+        out / "definitions.md", metrics or sorted({r["metric"] for r in records}))
     for key in sorted(paths):
         print(paths[key])
     return 0
@@ -233,6 +241,8 @@ def add_analysis_commands(sub: argparse._SubParsersAction[argparse.ArgumentParse
                    help="study seed (trials and population draws; default: the file's)")
     b.add_argument("--operator", default="human", help="simulated operator model")
     b.add_argument("--prefix", default="SIM", help="participant code prefix")
+    b.add_argument("--tlx", choices=["model", "none"], default="model",
+                   help="simulated NASA-TLX: the workload model (default) or none (missing)")
     b.add_argument("--no-progress", action="store_true",
                    help="no progress on stderr (default: a bar on a terminal, else a line per "
                         "finished participant)")

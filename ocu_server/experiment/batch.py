@@ -53,7 +53,7 @@ from ocu_server.experiment.session import (
     trial_end_reason,
     trial_seed,
 )
-from ocu_server.experiment.simulated import TaskAnsweringOperator, simulated_tlx
+from ocu_server.experiment.simulated import TaskAnsweringOperator, TlxMode, save_simulated_tlx
 from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import StudyDefinition
 from ocu_server.operators.base import Operator
@@ -126,14 +126,13 @@ class TrialTask:
 @dataclass(frozen=True)
 class TrialOutcome:
     """A finished trial as a worker returns it: its log rows, end, placements (the victims and
-    hazards it ran with), simulated TLX answer and the worker's CPU time (s)."""
+    hazards it ran with) and the worker's CPU time (s). (TLX is modelled by the driver.)"""
 
     trial_id: int
     rows: LogRows
     end_reason: str
     sim_time_s: float
     placements: dict[str, Any]
-    tlx: dict[str, Any]
     cpu_s: float
 
 
@@ -200,11 +199,11 @@ def _operator_for(kind: str, arena: Arena, trial_kind: str, params: OperatorPara
     from ocu_server.trial.runner import make_operator
 
     if trial_kind == "baseline":  # the task alone: nothing to drive
-        return TaskAnsweringOperator(IdleOperator(arena), arena, rng)
+        return TaskAnsweringOperator(IdleOperator(arena), arena, rng, attention=params.attention)
     if kind == "human":  # answers its own task prompts (attention model)
         return HumanOperator(arena, params, rng)
     return TaskAnsweringOperator(make_operator(kind, arena, int(rng.integers(2**31))),
-                                 arena, rng)
+                                 arena, rng, attention=params.attention)
 
 
 def _next_or_retry(store: Store, study: str, code: str) -> TrialRecord | None:
@@ -249,7 +248,7 @@ def run_trial_task(task: TrialTask) -> TrialOutcome:
         trial.trigger_task(task.baseline_task or "mental_rotation")
     recorder.add_events(drain_pending(trial))
     rng = np.random.default_rng(np.random.SeedSequence([task.seed, 0xBA7C]))
-    op_rng, tlx_rng = rng.spawn(2)
+    op_rng, _unused = rng.spawn(2)  # (the second stream was the old random TLX's)
     op = with_negotiation(_operator_for(task.operator, trial.arena, task.kind, params, op_rng),
                           task.config.switcher, task.seed)
     events: list[Event] = list(trial.events)
@@ -260,12 +259,14 @@ def run_trial_task(task: TrialTask) -> TrialOutcome:
         state = trial.snapshot()  # one snapshot per tick: recorded, then the next act's input
         recorder.record(state, events)
     return TrialOutcome(task.trial_id, recorder.take_rows(), trial_end_reason(trial, baseline),
-                        recorder.last_t, placements_of(trial.arena), simulated_tlx(tlx_rng),
+                        recorder.last_t, placements_of(trial.arena),
                         time.process_time() - cpu0)
 
 
-def _write_outcome(store: Store, task: TrialTask, out: TrialOutcome) -> TrialRecord:
-    """The driver's half: the trial's start, log, end and TLX (one transaction each)."""
+def _write_outcome(store: Store, task: TrialTask, out: TrialOutcome,
+                   tlx: TlxMode = "model") -> TrialRecord:
+    """The driver's half: the trial's start, log, end and TLX (one transaction each; the TLX
+    of the workload model is computed from the stored log, or missing with ``tlx`` "none")."""
     tid = task.trial_id
     store.start_trial(tid, seed=task.seed, config=task.config.model_dump(mode="json"),
                       simulated=True, placements=out.placements)
@@ -274,7 +275,7 @@ def _write_outcome(store: Store, task: TrialTask, out: TrialOutcome) -> TrialRec
                      scans=r.scans, plans=r.plans)
     done = store.finish_trial(tid, "completed", reason=out.end_reason,
                               sim_time_s=out.sim_time_s)
-    store.save_tlx(tid, out.tlx)
+    save_simulated_tlx(store, tid, tlx)
     return done
 
 
@@ -293,14 +294,15 @@ def _open_study(store: Store, definition: StudyDefinition) -> StudyDefinition:
 def run_batch(db: str | Path, definition: StudyDefinition, participants: int, *,
               seed: int | None = None, executor: Executor | None = None, workers: int = 1,
               population: PopulationModel | None = None, operator: str = "human",
-              prefix: str = "SIM", progress: BatchProgress | None = None,
+              prefix: str = "SIM", progress: BatchProgress | None = None, tlx: TlxMode = "model",
               on_done: Callable[[ParticipantResult], None] | None = None) -> BatchResult:
     """Run ``participants`` simulated participants of ``definition`` into the store ``db``.
 
     ``seed`` (None = the definition's) becomes the study seed: it seeds the trials and the
-    population draws. ``executor`` None = :func:`default_executor` ``(workers)``. Participants
-    already registered (same code) continue where they stopped. ``progress``: its ``total``
-    gets the number of planned trials. Returns when all are done.
+    population draws. ``tlx``: "model" (the workload model) or "none" (TLX missing) for the
+    simulated participants' NASA-TLX. ``executor`` None = :func:`default_executor`
+    ``(workers)``. Participants already registered (same code) continue where they stopped.
+    ``progress``: its ``total`` gets the number of planned trials. Returns when all are done.
     """
     if participants < 1:
         raise StudyError("bad_batch", f"--participants must be >= 1, got {participants}")
@@ -370,7 +372,7 @@ def run_batch(db: str | Path, definition: StudyDefinition, participants: int, *,
                 for fut in finished:
                     task = running.pop(fut)
                     out = fut.result()
-                    rec = _write_outcome(store, task, out)
+                    rec = _write_outcome(store, task, out, tlx)
                     code = rec.participant
                     done_ids[code].append(rec.id)
                     sim[code] += out.sim_time_s
