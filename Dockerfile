@@ -8,7 +8,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PIP_NO_CACHE_DIR=1 \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     OCU_SIM_ARENAS=/app/arenas \
-    OCU_WEB_DIR=/app/web
+    OCU_WEB_DIR=/app/web \
+    NUMBA_CACHE_DIR=/home/ocu/.cache/numba
 
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin ocu
 WORKDIR /app
@@ -21,6 +22,8 @@ COPY web ./web
 RUN pip install . && chown -R ocu:ocu /app
 
 USER ocu
+# Compile the navigation kernels (numba) once at build time: the server starts without it.
+RUN python -c "from ocu_server.nav.kernels import warm_up; print(f'numba kernels: {warm_up():.1f} s')"
 # 8000: the OCU; 8001-8008: the robot-camera views (one viser server per watched session)
 EXPOSE 8000 8001-8008
 

@@ -84,4 +84,7 @@ def test_negotiation_counts_in_the_metrics(db: Path) -> None:
             ended = (m["proposals_accepted"] + m["proposals_refused"] + m["proposals_timed_out"]
                      + m["proposals_cancelled"])
             assert ended <= m["proposals"]  # one may still be open at the end
-            assert m["proposals"] >= 1
+            assert m["proposals"] + m["operator_offers"] >= 1  # some negotiation was counted
+            # the human model presses an LOA once and waits: one offer event per negotiation
+            offers = [e for e in neg if e["phase"] == "offer" and e.get("by") == "operator"]
+            assert len(offers) == m["operator_offers"]

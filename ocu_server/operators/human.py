@@ -33,12 +33,14 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
 
 from ocu_server.arena import Arena
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.intent.availability import OperatorStateSample
 from ocu_server.operators.base import route_goal, same_goal
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.perception import Planners, PrivateMap, path_length
@@ -155,6 +157,7 @@ class HumanOperator:
         self._started = False
         self._backup_until = -math.inf
         self._back_at = -math.inf         # end of the resumption lag after a task (s)
+        self._focus_sent: str | None = None  # the attention last reported (operator_state)
         self._trouble_seen_t = -math.inf  # last time the person saw a reason to stay (s)
         self._handback_wait = 0.0
 
@@ -175,7 +178,21 @@ class HumanOperator:
         self._track_progress(state)
         loa = self._decide_loa(state, dt)
         teleop = self._drive(state, dt)
-        return OperatorInput(teleop=teleop, goal=goal, loa=loa, task_answer=answer)
+        return OperatorInput(teleop=teleop, goal=goal, loa=loa, task_answer=answer,
+                             operator_state=self._attention_sample(t))
+
+    def _attention_sample(self, t: float) -> OperatorStateSample | None:
+        """Where this operator's attention is (the switchers' operator-state input, as the
+        browser reports a person's): on the secondary task from when work on it starts until
+        the resumption lag after it is done, else on the OCU (watching: idle 0 s, an
+        assumption). Sent when it changes (the Trial keeps the latest sample)."""
+        task = self._task
+        on_task = (task is not None and t >= task.t_work) or t < self._back_at
+        focus: Literal["ocu", "task"] = "task" if on_task else "ocu"
+        if focus == self._focus_sent:
+            return None
+        self._focus_sent = focus
+        return OperatorStateSample(focus=focus, visible=True, idle_s=0.0, source="simulated")
 
     # -- setup and events --------------------------------------------------------------------
     def _start(self, state: TrialState) -> None:

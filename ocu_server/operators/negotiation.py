@@ -16,7 +16,8 @@ Parameters (stated assumptions; none is taken from a study's results):
 - ``p_ignore`` = 0.0: the chance the operator does not answer at all (then the deadline
   decides).
 
-The wrapped operator's own LOA presses still happen; in a negotiation they are offers.
+The wrapped operator's own LOA presses still happen; in a negotiation they are offers, and a
+press of the LOA the operator is already offering is not repeated while the offer stands.
 """
 
 from __future__ import annotations
@@ -78,6 +79,11 @@ class NegotiatingOperator:
     def act(self, state: TrialState, events: list[Event]) -> OperatorInput:
         inp = self.inner.act(state, events)
         neg = state.negotiation
+        if neg and neg.get("phase") == "active" and inp.loa is not None \
+                and neg.get("human_offer") == inp.loa:
+            # Pressed once already: a person waits for the answer instead of pressing the same
+            # LOA again on every tick (the inner model keeps wanting that LOA meanwhile).
+            inp = replace(inp, loa=None)
         if not neg or neg.get("phase") != "active" or neg.get("ai_offer") is None \
                 or neg.get("human_offer") is not None:
             if neg is None or neg.get("phase") != "active":
