@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -26,14 +25,9 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from server_process import serve  # noqa: E402  (benchmarks/ is on sys.path as a script)
+
 from ocu_server.client import OcuClient  # noqa: E402
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 async def _one(c: OcuClient) -> float:
@@ -110,28 +104,12 @@ def main() -> None:
         asyncio.run(_watch(args.load[0], args.load[1].split(",")))
         return
     trials = 3 if args.quick else args.trials
-    port = _free_port()
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "ocu_server.api.serve", "--port", str(port),
-                             "--no-camera", "--log-level", "warning", "--arena", "sim_maze"],
-                            env=env, stdout=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(url + "/api/health", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
+    with serve(["--no-camera", "--arena", "sim_maze"]) as (url, _proc):
         for label, n in (("idle", 0), (f"overloaded ({args.overload} autonomy + 1 teleop)",
                                       args.overload)):
             t = asyncio.run(bench(url, trials, n))
             print(f"last teleop -> cmd 0, {label}: max {max(t):.3f} s, "
                   f"median {sorted(t)[len(t) // 2]:.3f} s over {len(t)} (target <= 0.7 s)")
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 if __name__ == "__main__":

@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -24,17 +21,13 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from server_process import serve  # noqa: E402  (benchmarks/ is on sys.path as a script)
+
 from ocu_server.client import OcuClient  # noqa: E402
 
 TOKEN = "bench-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 async def watch_gap(url: str, action: Callable[[], Awaitable[None]]) -> float:
@@ -107,26 +100,10 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="3 trials")
     args = ap.parse_args()
     n = 3 if args.quick else args.trials
-    port = _free_port()
-    with tempfile.TemporaryDirectory() as tmp:
-        env = dict(os.environ, PYTHONPATH=str(ROOT), OCU_SIM_TOKEN=TOKEN)
-        proc = subprocess.Popen([sys.executable, "-m", "ocu_server.api.serve", "--port",
-                                 str(port), "--no-camera", "--log-level", "warning", "--db",
-                                 str(Path(tmp) / "bench.sqlite3")], env=env,
-                                stdout=subprocess.DEVNULL)
-        url = f"http://127.0.0.1:{port}"
-        try:
-            for _ in range(300):
-                try:
-                    if httpx.get(url + "/api/health", timeout=1.0).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.1)
-            asyncio.run(bench(url, n))
-        finally:
-            proc.terminate()
-            proc.wait(10)
+    with tempfile.TemporaryDirectory() as tmp, \
+            serve(["--no-camera", "--db", str(Path(tmp) / "bench.sqlite3")],
+                  env={"OCU_SIM_TOKEN": TOKEN}) as (url, _proc):
+        asyncio.run(bench(url, n))
 
 
 if __name__ == "__main__":

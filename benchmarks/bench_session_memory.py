@@ -13,9 +13,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import os
-import socket
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,14 +22,9 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from server_process import serve  # noqa: E402  (benchmarks/ is on sys.path as a script)
+
 from ocu_server.client import OcuClient  # noqa: E402
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def rss_mb(pid: int) -> float:
@@ -84,29 +76,11 @@ def main() -> None:
     global CAMERA
     CAMERA = args.camera
     cycles = 50 if args.quick else args.cycles
-    port = _free_port()
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [sys.executable, "-m", "ocu_server.api.serve", "--port", str(port),
-           "--log-level", "warning"]
-    if not args.camera:
-        cmd.append("--no-camera")
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            try:
-                if httpx.get(url + "/api/health", timeout=1.0).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
+    with serve([] if args.camera else ["--no-camera"]) as (url, proc):
         start, end, peak = asyncio.run(run(url, proc.pid, cycles, args.warmup))
         print(f"session memory: RSS {start:.1f} MB after warm-up, {end:.1f} MB after {cycles} "
               f"create/delete cycles ({end - start:+.1f} MB; peak {peak:.1f} MB; "
               "target within 20 MB at 200)")
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 if __name__ == "__main__":

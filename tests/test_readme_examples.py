@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import re
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -108,12 +107,15 @@ def test_inline_examples_parse() -> None:
 
 @pytest.mark.slow
 def test_walkthrough_runs(tmp_path: Path) -> None:
-    (tmp_path / "ocu_server" / "experiment").mkdir(parents=True)
-    shutil.copytree(ROOT / "ocu_server" / "experiment" / "examples",
-                    tmp_path / "ocu_server" / "experiment" / "examples")
+    # The README's paths are relative to a checkout; the commands run in an empty folder, so
+    # the example files are named by their absolute path (a copy named ``ocu_server/...`` in
+    # the folder would shadow the installed package for ``python -m ocu_server``).
+    examples = ROOT / "ocu_server" / "experiment" / "examples"
     outputs: dict[str, str] = {}
     for cmd in walkthrough():
-        argv = shlex.split(cmd)[1:]
+        argv = [str(examples / a.removeprefix("ocu_server/experiment/examples/"))
+                if a.startswith("ocu_server/experiment/examples/") else a
+                for a in shlex.split(cmd)[1:]]
         r = subprocess.run([sys.executable, "-m", "ocu_server", *argv], cwd=tmp_path,
                            capture_output=True, text=True, timeout=900)
         assert r.returncode == 0, f"README example failed: {cmd}\n{r.stderr[-2000:]}"

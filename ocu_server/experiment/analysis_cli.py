@@ -18,7 +18,7 @@ from ocu_server.cli import SWITCHER_KINDS, seed_arg
 from ocu_server.experiment.cli import StudyCliError, db_path, existing_db, handle_user_errors
 from ocu_server.experiment.executor import add_executor_arguments
 
-__all__ = ["add_analysis_commands"]
+__all__ = ["add_analysis_commands", "check_simulated_run"]
 
 
 def _db_arg(p: argparse.ArgumentParser) -> None:
@@ -73,9 +73,9 @@ def _batch_definition(args: argparse.Namespace) -> Any:
 
 
 
-def _cmd_batch(args: argparse.Namespace) -> int:
-    from ocu_server.experiment.batch import BatchProgress, run_batch
-    from ocu_server.experiment.executor import executor_from_args
+def check_simulated_run(args: argparse.Namespace) -> None:
+    """``--participants``, ``--workers`` and ``--operator`` of a command that runs simulated
+    participants (``batch``, ``replicate``), checked before anything is written."""
     from ocu_server.trial.runner import OPERATOR_KINDS
 
     if args.participants < 1:
@@ -85,6 +85,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     if args.operator not in OPERATOR_KINDS:
         raise StudyCliError(f"unknown operator {args.operator!r}; choose one of "
                             f"{', '.join(OPERATOR_KINDS)}")
+
+
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.batch import BatchProgress, run_batch
+    from ocu_server.experiment.executor import executor_from_args
+
+    check_simulated_run(args)
     definition = _batch_definition(args)  # everything checked before the database is touched
     ex = executor_from_args(args)
     bar = None if args.no_progress else BatchProgress(0, args.participants, "batch")

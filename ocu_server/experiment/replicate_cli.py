@@ -13,18 +13,12 @@ __all__ = ["add_replicate_command"]
 
 
 def _cmd_replicate(args: argparse.Namespace) -> int:
+    from ocu_server.experiment.analysis_cli import check_simulated_run
     from ocu_server.experiment.executor import executor_from_args
     from ocu_server.experiment.replicate import replicate
     from ocu_server.experiment.simulated import TLX_MODES
-    from ocu_server.trial.runner import OPERATOR_KINDS
 
-    if args.participants < 1:
-        raise StudyCliError(f"--participants must be >= 1, got {args.participants}")
-    if args.workers < 1:
-        raise StudyCliError(f"--workers must be >= 1, got {args.workers}")
-    if args.operator not in OPERATOR_KINDS:
-        raise StudyCliError(f"unknown operator {args.operator!r}; choose one of "
-                            f"{', '.join(OPERATOR_KINDS)}")
+    check_simulated_run(args)
     if args.tlx not in TLX_MODES:
         raise StudyCliError(f"unknown --tlx {args.tlx!r}; choose one of {', '.join(TLX_MODES)}")
     executor = executor_from_args(args) if not args.no_run else None
