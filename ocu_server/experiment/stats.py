@@ -182,8 +182,9 @@ class Sphericity:
     eps_lb: float
 
     def violated(self, alpha: float = 0.05) -> bool:
-        """Mauchly p < alpha."""
-        return self.p < alpha
+        """Mauchly p < alpha; a test that is not estimable (p NaN) counts as violated, so the
+        conservative Greenhouse-Geisser correction is applied."""
+        return not self.p >= alpha
 
 
 @dataclass(frozen=True)
@@ -329,6 +330,13 @@ def sphericity(y: npt.ArrayLike) -> Sphericity:
     log_w = float(logdet) - d * math.log(tr / d) if sign > 0 else -math.inf
     dfr = n - 1
     fac = 1.0 - (2 * d**2 + d + 2) / (6.0 * d * dfr)
+    if fac <= 0.0:
+        # Too few participants for Mauchly's chi-square approximation (e.g. n = 2, k = 3: the
+        # correction factor is 0). The test is not estimable (chi2, p = NaN; the report says
+        # so); the epsilons above still are, and the corrected ANOVA uses them.
+        nan = math.nan
+        return Sphericity(w=math.exp(log_w), chi2=nan, df=d * (d + 1) // 2 - 1, p=nan,
+                          p_first_order=nan, eps_gg=eps_gg, eps_hf=eps_hf, eps_lb=1.0 / d)
     w2 = ((d + 2) * (d - 1) * (d - 2) * (2 * d**3 + 6 * d**2 + 3 * k + 2)
           / (288.0 * (dfr * d * fac) ** 2))
     chi2 = -dfr * fac * log_w
@@ -675,8 +683,10 @@ def analyze_metric(table: LongTable, metric: str, alpha: float = 0.05,
         return MetricAnalysis(**base, anova=None, pairwise=(), ttest=None,
                               notes=(*notes, str(exc)), error=str(exc))
     if anova.corrected:
-        notes.append(f"sphericity violated (Mauchly p = {anova.sphericity.p:.3g}): "
-                     "Greenhouse-Geisser corrected")
+        mp = anova.sphericity.p
+        notes.append(f"sphericity violated (Mauchly p = {mp:.3g}): Greenhouse-Geisser corrected"
+                     if not math.isnan(mp) else "Mauchly's test not estimable (too few "
+                     "participants): Greenhouse-Geisser corrected")
     pairs = tuple(pairwise_lsd(y, conds, error_term))
     notes.extend(f"{pt.a} - {pt.b}: every participant differs by the same amount; "
                  "t undefined" for pt in pairs if math.isnan(pt.t))
