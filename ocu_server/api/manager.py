@@ -7,6 +7,8 @@ the event loop (other sessions keep ticking meanwhile).
 from __future__ import annotations
 
 import asyncio
+import ctypes
+import ctypes.util
 import gc
 import logging
 import time
@@ -25,6 +27,28 @@ log = logging.getLogger("ocu_server.api")
 
 class SessionLimitError(RuntimeError):
     """The server already runs ``max_sessions`` sessions."""
+
+
+def _load_malloc_trim() -> Callable[[int], int] | None:
+    """glibc's ``malloc_trim`` (None elsewhere: musl, macOS)."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim: Callable[[int], int] = libc.malloc_trim
+        return trim
+    except (OSError, AttributeError):
+        return None
+
+
+_MALLOC_TRIM = _load_malloc_trim()
+
+
+def _return_freed_heap() -> None:
+    """Give the heap that a deleted session freed back to the OS. CPython returns freed memory
+    to malloc, but glibc keeps it in its (per-thread) arenas, so a long-running server's RSS
+    climbs in steps with the sessions built in worker threads; ``malloc_trim(0)`` releases
+    it. No library offers this; it is one libc call, skipped where libc has no such call."""
+    if _MALLOC_TRIM is not None:
+        _MALLOC_TRIM(0)
 
 
 class SessionManager:
@@ -157,6 +181,7 @@ class SessionManager:
         # this stays short.
         t0 = time.perf_counter()
         gc.collect()
+        _return_freed_heap()
         self.last_collect_s = time.perf_counter() - t0
         return True
 
