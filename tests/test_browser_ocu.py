@@ -277,13 +277,50 @@ def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
         p2.wait_for_function(f"document.getElementById('start-session').value === "
                              f"{o.session_id!r}")
         p2.click("#join-btn")
-        # the page says "observer" before it is connected (index.html's default), and a
-        # take-over clicked before the socket is open is dropped: wait for the server's hello
+        # the page says "observer" before it is connected (index.html's default): wait for the
+        # server's hello, so this checks a take-over on an open socket (the reconnecting case
+        # is the next test)
         p2.wait_for_function("window.__ocu.hello !== null && window.__ocu.role === 'observer'",
                              timeout=30000)
         p2.wait_for_function("document.getElementById('role-text').textContent === 'observer'")
         p2.click("#takeover-btn")
         p2.wait_for_function("document.getElementById('role-text').textContent === 'driver'")
+        o.wait_js("document.getElementById('role-text').textContent === 'observer'")
+    finally:
+        ctx.close()
+
+
+def test_browser_take_over_clicked_while_reconnecting_is_applied(ocu_factory: Factory,
+                                                                  browser: Any) -> None:
+    """A take-over clicked while the observer's socket is down is sent when it is back (it
+    used to be dropped silently)."""
+    o = ocu_factory(arena="training", mode="teleop")
+    o.wait_js("document.getElementById('role-text').textContent === 'driver'")
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
+    try:
+        from browser_fixture import INIT_SCRIPT, camera_off_route
+
+        ctx.add_init_script(INIT_SCRIPT)
+        p2 = ctx.new_page()
+        p2.route("**/api/sessions/*/camera", camera_off_route)
+        p2.goto(f"{o.server.url}/?session={o.session_id}&join=1")
+        p2.wait_for_function("window.__ocu.hello !== null && window.__ocu.role === 'observer'",
+                             timeout=30000)
+        # Hold the observer's reconnection: refuse new sockets until the click is made.
+        p2.evaluate("window.__ocu.conn.backoff = 3000")
+        session = o.session()
+
+        def drop_observers() -> None:
+            for c in list(session.clients.values()):
+                if c.id != session.driver:
+                    c.close_after_flush(1012, "restart")
+
+        session._task.get_loop().call_soon_threadsafe(drop_observers)
+        p2.wait_for_function("document.getElementById('conn').dataset.state === 'reconnecting'")
+        p2.click("#takeover-btn")
+        p2.locator(".toast", has_text="Taking over when connected").wait_for(timeout=5000)
+        p2.wait_for_function("document.getElementById('role-text').textContent === 'driver'",
+                             timeout=30000)
         o.wait_js("document.getElementById('role-text').textContent === 'observer'")
     finally:
         ctx.close()

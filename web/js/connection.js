@@ -56,6 +56,10 @@ export class Connection {
     ws.onopen = () => {
       this.backoff = RECONNECT_MIN_MS;
       this._setState("open", "");
+      if (this.pendingTakeOver) {  // clicked while (re)connecting: the person still means it
+        this.pendingTakeOver = false;
+        this._raw({ type: "take_over" });
+      }
       this._ping();
       clearInterval(this.pingTimer);
       this.pingTimer = setInterval(() => this._ping(), PING_INTERVAL_MS);
@@ -115,8 +119,13 @@ export class Connection {
     return this._raw({ ...obj, seq }) ? seq : null;
   }
 
-  /** take_over carries no seq. */
-  takeOver() { return this._raw({ type: "take_over" }); }
+  /** take_over carries no seq. Clicked while (re)connecting, it is sent once the socket is
+   * open (never dropped); returns whether it was sent now. */
+  takeOver() {
+    if (this._raw({ type: "take_over" })) return true;
+    this.pendingTakeOver = !this.stopped;
+    return false;
+  }
 
   close() {
     this.stopped = true;

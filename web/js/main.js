@@ -193,7 +193,12 @@ for (const b of document.querySelectorAll("[data-loa]")) {
   if (b.tagName !== "BUTTON") continue;
   b.addEventListener("click", () => { requestLoa(b.dataset.loa); b.blur(); });
 }
-$("takeover-btn").addEventListener("click", (e) => { if (ui.conn) ui.conn.takeOver(); e.target.blur(); });
+$("takeover-btn").addEventListener("click", (e) => {
+  if (ui.conn && !ui.conn.takeOver()) {
+    alerts.toast({ title: "Taking over when connected", body: "the request is sent as soon as the connection is open", ms: 3000 });
+  }
+  e.target.blur();
+});
 $("btn-follow").addEventListener("click", (e) => { map.setFollow(!map.follow); e.target.blur(); });
 $("btn-fit").addEventListener("click", (e) => { map.setFollow(false); map.fit(); e.target.blur(); });
 $("btn-zoom-in").addEventListener("click", (e) => { map.zoom(1.4); e.target.blur(); });
