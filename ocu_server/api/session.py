@@ -526,6 +526,16 @@ class Session:
             self.clients[old].role = "observer"
         self._announce_driver("take_over")
 
+    def _out_of_map(self, what: str, x: float, y: float,
+                    ref: int | None) -> ErrorMessage | None:
+        """``error out_of_map`` for a world point (m) outside the static map's bounds."""
+        x0, y0, x1, y1 = self._bounds
+        if x0 <= x <= x1 and y0 <= y <= y1:
+            return None
+        return ErrorMessage(code="out_of_map", ref=ref,
+                            message=f"{what} ({x}, {y}) is outside the map "
+                                    f"[{x0}, {x1}] x [{y0}, {y1}] m")
+
     def submit(self, c: ClientConn, msg: ClientMessage) -> list[ErrorMessage]:
         """Apply one validated client message; returns the replies (errors / warnings)."""
         if isinstance(msg, PingCommand):
@@ -569,18 +579,12 @@ class Session:
             p.teleop_ref = ref
             self._teleop_wall = time.monotonic()
         elif isinstance(msg, GoalCommand):
-            x0, y0, x1, y1 = self._bounds
-            if not (x0 <= msg.x <= x1 and y0 <= msg.y <= y1):
-                return [ErrorMessage(code="out_of_map", ref=ref,
-                                     message=f"goal ({msg.x}, {msg.y}) is outside the map "
-                                             f"[{x0}, {x1}] x [{y0}, {y1}] m")]
+            if (err := self._out_of_map("goal", msg.x, msg.y, ref)) is not None:
+                return [err]
             action = OperatorInput(goal=Pose2D(msg.x, msg.y, wrap_angle(msg.theta)))
         elif isinstance(msg, PoseEstimateCommand):
-            x0, y0, x1, y1 = self._bounds
-            if not (x0 <= msg.x <= x1 and y0 <= msg.y <= y1):
-                return [ErrorMessage(code="out_of_map", ref=ref,
-                                     message=f"pose estimate ({msg.x}, {msg.y}) is outside the "
-                                             f"map [{x0}, {x1}] x [{y0}, {y1}] m")]
+            if (err := self._out_of_map("pose estimate", msg.x, msg.y, ref)) is not None:
+                return [err]
             action = OperatorInput(pose_estimate=Pose2D(msg.x, msg.y, wrap_angle(msg.theta)))
         elif isinstance(msg, CancelGoalCommand):
             action = OperatorInput(cancel_goal=True)
