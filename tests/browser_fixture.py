@@ -12,6 +12,7 @@ import os
 import shutil
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -207,6 +208,21 @@ def camera_off_route(route: Any) -> None:
     """Answer the camera endpoint with "disabled" (keeps software WebGL out of most tests)."""
     route.fulfill(status=200, content_type="application/json",
                   body='{"enabled": false, "reason": "camera off in this test"}')
+
+
+@contextmanager
+def second_page(browser: Any, ocu: OcuPage, query: str = "&join=1") -> Iterator[Any]:
+    """Another operator's page on ``ocu``'s session (its own browser context, camera off):
+    ``/?session=ID`` plus ``query`` (default: joined at once); the context closes on exit."""
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
+    try:
+        ctx.add_init_script(INIT_SCRIPT)
+        page = ctx.new_page()
+        page.route("**/api/sessions/*/camera", camera_off_route)
+        page.goto(f"{ocu.server.url}/?session={ocu.session_id}{query}")
+        yield page
+    finally:
+        ctx.close()
 
 
 def open_ocu(browser: Any, server: LiveServer, *, arena: str = "training", mode: str = "mi",

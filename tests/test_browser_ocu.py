@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from browser_fixture import ARTIFACTS, OcuPage, require_module
+from browser_fixture import ARTIFACTS, OcuPage, require_module, second_page
 
 from ocu_server.tasks.prompts import attach_task_content
 
@@ -266,14 +266,7 @@ def test_browser_task_prompt_answer(ocu_factory: Factory, cards: bool) -> None:
 def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
     o = ocu_factory(arena="training", mode="teleop")
     o.wait_js("document.getElementById('role-text').textContent === 'driver'")
-    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
-    try:
-        from browser_fixture import INIT_SCRIPT, camera_off_route
-
-        ctx.add_init_script(INIT_SCRIPT)
-        p2 = ctx.new_page()
-        p2.route("**/api/sessions/*/camera", camera_off_route)
-        p2.goto(f"{o.server.url}/?session={o.session_id}")
+    with second_page(browser, o, query="") as p2:
         p2.wait_for_function(f"document.getElementById('start-session').value === "
                              f"{o.session_id!r}")
         p2.click("#join-btn")
@@ -286,8 +279,6 @@ def test_browser_observer_take_over(ocu_factory: Factory, browser: Any) -> None:
         p2.click("#takeover-btn")
         p2.wait_for_function("document.getElementById('role-text').textContent === 'driver'")
         o.wait_js("document.getElementById('role-text').textContent === 'observer'")
-    finally:
-        ctx.close()
 
 
 def test_browser_take_over_clicked_while_reconnecting_is_applied(ocu_factory: Factory,
@@ -296,14 +287,7 @@ def test_browser_take_over_clicked_while_reconnecting_is_applied(ocu_factory: Fa
     used to be dropped silently)."""
     o = ocu_factory(arena="training", mode="teleop")
     o.wait_js("document.getElementById('role-text').textContent === 'driver'")
-    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
-    try:
-        from browser_fixture import INIT_SCRIPT, camera_off_route
-
-        ctx.add_init_script(INIT_SCRIPT)
-        p2 = ctx.new_page()
-        p2.route("**/api/sessions/*/camera", camera_off_route)
-        p2.goto(f"{o.server.url}/?session={o.session_id}&join=1")
+    with second_page(browser, o) as p2:
         p2.wait_for_function("window.__ocu.hello !== null && window.__ocu.role === 'observer'",
                              timeout=30000)
         # Hold the observer's reconnection: refuse new sockets until the click is made.
@@ -322,8 +306,6 @@ def test_browser_take_over_clicked_while_reconnecting_is_applied(ocu_factory: Fa
         p2.wait_for_function("document.getElementById('role-text').textContent === 'driver'",
                              timeout=30000)
         o.wait_js("document.getElementById('role-text').textContent === 'observer'")
-    finally:
-        ctx.close()
 
 
 def test_browser_session_closed_is_shown_and_not_retried(ocu_factory: Factory) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from browser_fixture import INIT_SCRIPT, OcuPage, camera_off_route, require_module
+from browser_fixture import OcuPage, require_module, second_page
 from PIL import Image
 from server_fixture import LiveServer
 
@@ -109,12 +109,7 @@ def test_toasts_coalesce_and_keep_clear_of_waypoints(ocu_factory: Factory,
                                                      browser: Any) -> None:
     o = ocu_factory(arena="training", mode="teleop")
     o.wait_js("document.getElementById('role-text').textContent === 'driver'")
-    ctx = browser.new_context(viewport={"width": 1280, "height": 800}, bypass_csp=True)
-    try:
-        ctx.add_init_script(INIT_SCRIPT)
-        p2 = ctx.new_page()
-        p2.route("**/api/sessions/*/camera", camera_off_route)
-        p2.goto(f"{o.server.url}/?session={o.session_id}&join=1")
+    with second_page(browser, o) as p2:
         p2.wait_for_function("window.__ocu.hello !== null")
         p2.click("#takeover-btn")
         o.page.locator(".toast", has_text="Another operator took over").wait_for(timeout=5000)
@@ -141,8 +136,6 @@ def test_toasts_coalesce_and_keep_clear_of_waypoints(ocu_factory: Factory,
         # ... nor the map's top-left quarter.
         assert box["x"] > canvas["x"] + canvas["width"] / 2 or \
             box["y"] > canvas["y"] + canvas["height"] / 2, box
-    finally:
-        ctx.close()
 
 
 def test_connection_changes_are_announced(ocu_factory: Factory) -> None:
