@@ -416,11 +416,14 @@ def test_camera_reconnect_live_label_overlay_and_release(ocu_factory: Factory) -
     labels = o.page.evaluate("window.__camLabels")
     assert any(x != "live" for x in labels), labels  # not LIVE while the view was down
     assert _camera_port(o) == service.port_if_running(o.session_id)
-    # 2: the view is released once its last viewer leaves.
+    # 2: the view is released once its last viewer leaves. The viewer leaves the way an
+    # operator does, by leaving the page: only removing the iframe's src left the page's
+    # camera poll running, which (by design) asks for a new view within 2 s of the release,
+    # so a 0.2 s check could miss the released moment.
     old = service.config
     service.config = old.model_copy(update={"idle_release_s": 1.0})
     try:
-        o.page.evaluate("document.getElementById('camera').removeAttribute('src')")
+        o.page.goto("about:blank")
         end = time.monotonic() + 20
         while time.monotonic() < end and service.running(o.session_id):
             time.sleep(0.2)
