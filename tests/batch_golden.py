@@ -12,6 +12,11 @@ Run (from the repository root, the package on the path)::
     python tests/batch_golden.py                  # check (exit 1 on a mismatch)
     python tests/batch_golden.py --write          # record tests/data/batch_golden.json
     python tests/batch_golden.py --case study2    # one case
+    python tests/batch_golden.py --add-platform   # this platform's digests beside the others
+
+Digests are per platform like ``nav_golden.py``'s (``golden_platform.py``): a case keeps the
+digests of each platform it was recorded on (``variants``); on an unrecorded platform only
+the row counts can be compared.
 
 Cases: ``experiment1`` with 2 participants (training on the training arena, the
 mental-rotation baseline, HI / MI / RI on sim_maze: 10 trials) run by 2 worker processes, and
@@ -36,6 +41,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from batch_rows import stored_rows
+from golden_platform import fingerprint
 
 from ocu_server.experiment.batch import run_batch
 from ocu_server.experiment.executor import ProcessExecutor, SerialExecutor
@@ -104,33 +110,56 @@ def run_case(name: str) -> dict[str, Any]:
         return digest(db)
 
 
+def _tables(entry: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in entry.items() if k not in ("platform", "variants")}
+
+
+def _counts(tables: dict[str, Any]) -> dict[str, int]:
+    return {k: v["rows"] for k, v in tables.items()}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--write", action="store_true", help="record the digests")
+    ap.add_argument("--write", action="store_true",
+                    help="re-record the digests (drops other platforms' digests)")
+    ap.add_argument("--add-platform", action="store_true",
+                    help="add this platform's digests to cases whose row counts are unchanged")
     ap.add_argument("--case", choices=sorted(CASES), action="append")
     a = ap.parse_args()
     names = a.case or list(CASES)
     golden: dict[str, Any] = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
+    here = fingerprint()
     bad = 0
     for name in names:
         t0 = time.monotonic()
         got = run_case(name)
         took = time.monotonic() - t0
         if a.write:
-            golden[name] = got
+            golden[name] = {**got, "platform": here}
             print(f"{name}: recorded ({took:.0f} s)")
             continue
-        want = golden.get(name)
-        if want == got:
+        want = golden.get(name) or {}
+        known = [(_tables(want), want.get("platform"))] + [
+            (v["tables"], v["platform"]) for v in want.get("variants", [])]
+        if any(t == got for t, _ in known):
             print(f"{name}: identical ({took:.0f} s)")
+            continue
+        if want and _counts(_tables(want)) == _counts(got) and all(p != here for _, p in known):
+            print(f"{name}: unknown platform, same row counts ({took:.0f} s)")
+            if a.add_platform:
+                want["variants"] = [*want.get("variants", []),
+                                    {"platform": here, "tables": got}]
+                print(f"{name}: this platform's digests added")
+            else:
+                bad += 1
             continue
         bad += 1
         print(f"{name}: DIFFERENT ({took:.0f} s)")
-        for table in sorted(set(got) | set(want or {})):
-            w, g = (want or {}).get(table), got.get(table)
+        for table in sorted(set(got) | set(_tables(want))):
+            w, g = want.get(table), got.get(table)
             if w != g:
                 print(f"  {table}: want {w}, got {g}")
-    if a.write:
+    if a.write or a.add_platform:
         GOLDEN.parent.mkdir(parents=True, exist_ok=True)
         GOLDEN.write_text(json.dumps(golden, indent=1, sort_keys=True) + "\n")
     return 1 if bad else 0

@@ -5,9 +5,16 @@ velocity, pose estimate and command (float64), so the hash changes if any single
 trajectory does. ``tests/data/nav_golden.json`` holds the hashes recorded with the navigation
 code *before* the issue-13 speed-ups; ``test_nav_golden.py`` asserts they are reproduced.
 
-Regenerate (only for a documented numerical change, with the reason in benchmarks/README.md):
+Hashes are per platform (CPU, numerical libraries, libc: see ``golden_platform.py``): a case
+keeps the hash of each platform it was recorded on.
 
+    PYTHONPATH=$PWD .venv/bin/python tests/nav_golden.py                  # check
+    PYTHONPATH=$PWD .venv/bin/python tests/nav_golden.py --add-platform   # this platform's
+        # hashes beside the others, for cases whose behaviour summary is unchanged (no code
+        # change: a new CPU or library release)
     PYTHONPATH=$PWD .venv/bin/python tests/nav_golden.py --write [CASE ...]
+        # re-record (only for a documented numerical change, reason in benchmarks/README.md):
+        # the other platforms' hashes are dropped, they no longer hold
 """
 
 from __future__ import annotations
@@ -20,6 +27,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from golden_platform import accepted, add_variant, fingerprint, known_platform
 
 GOLDEN = Path(__file__).parent / "data" / "nav_golden.json"
 
@@ -79,24 +90,49 @@ def load() -> dict[str, dict[str, Any]]:
     return out
 
 
+def summary(entry: dict[str, Any]) -> dict[str, Any]:
+    """A case's behaviour figures (everything but the hashes)."""
+    return {k: v for k, v in entry.items() if k not in ("sha256", "platform", "variants")}
+
+
+def check(name: str, got: dict[str, Any], want: dict[str, Any] | None) -> str:
+    """``same`` (a recorded hash), ``unknown platform`` (same summary, no hash of this
+    platform recorded) or what differs."""
+    if want is None:
+        return "not recorded"
+    if summary(got) != summary(want):
+        return f"DIFFERENT behaviour: want {summary(want)}"
+    if any(h == got["sha256"] for h, _ in accepted(want)):
+        return "same"
+    if known_platform(want, fingerprint()):
+        return "DIFFERENT bits on a recorded platform"
+    return "unknown platform"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("cases", nargs="*", default=list(CASES))
-    ap.add_argument("--write", action="store_true", help="update tests/data/nav_golden.json")
+    ap.add_argument("--write", action="store_true",
+                    help="re-record tests/data/nav_golden.json (drops other platforms' hashes)")
+    ap.add_argument("--add-platform", action="store_true",
+                    help="add this platform's hash to cases whose behaviour is unchanged")
     a = ap.parse_args()
     current = load() if GOLDEN.exists() else {}
+    here = fingerprint()
     bad = 0
     for name in a.cases:
         res = run_case(name)
         old = current.get(name)
-        same = old is not None and old["sha256"] == res["sha256"]
-        bad += not same
-        print(f"{name:22s} {'same' if same else 'DIFFERENT'} {res}", flush=True)
+        verdict = check(name, res, old)
+        bad += verdict != "same"
+        print(f"{name:22s} {verdict} {res}", flush=True)
         if a.write:
-            current[name] = res
-    if a.write:
+            current[name] = {**res, "platform": here}
+        elif a.add_platform and old is not None and verdict == "unknown platform":
+            add_variant(old, res["sha256"], here)
+    if a.write or a.add_platform:
         GOLDEN.write_text(json.dumps(current, indent=1, sort_keys=True) + "\n")
-    sys.exit(1 if bad and not a.write else 0)
+    sys.exit(1 if bad and not (a.write or a.add_platform) else 0)
 
 
 if __name__ == "__main__":
