@@ -8,6 +8,12 @@ trial's ``task_prompt`` of kind ``tlx`` (valid for that trial's TLX only).
 A started trial runs as a live session (``SessionManager.adopt``) whose tick listener feeds the
 trial's :class:`~ocu_server.experiment.recorder.TrialRecorder`; when the Trial ends the trial is
 completed in the store and the session's clients get the TLX prompt (docs/protocol.md).
+With worker processes (``--workers``) the trial runs in a worker like any session
+(``SessionManager.adopt_plan``, ``api.worker_study``): it is built, ticked and recorded there,
+and this process (the only writer of the study database) writes the rows the worker sends
+(:class:`RemoteStudy`); marks, triggers and aborts are calls to the worker. A study session
+that fails, or whose worker dies, leaves its trial ``incomplete`` with the reason (its rows so
+far kept).
 Requests and tick listeners run on the server's event loop, between ticks, on one SQLite
 connection. The slow parts never block the loop: a trial's start builds its arena and Trial in
 a worker thread (the store is read before and written after, on the loop), and the metrics
@@ -30,10 +36,10 @@ from fastapi import APIRouter, Depends, FastAPI, Header, HTTPException, Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from ocu_server.api.manager import SessionLimitError, SessionManager
+from ocu_server.api.manager import AnySession, SessionLimitError, SessionManager
 from ocu_server.api.protocol import TaskPromptMessage
-from ocu_server.api.session import Session
 from ocu_server.api.settings import ServerSettings
+from ocu_server.api.workers import RemoteSession
 from ocu_server.experiment.errors import StudyError
 from ocu_server.experiment.service import (
     AbortTrial,
@@ -49,11 +55,12 @@ from ocu_server.experiment.service import (
 )
 from ocu_server.experiment.session import (
     PreparedTrial,
+    TrialPlan,
     build_planned_trial,
     plan_trial,
     start_built_trial,
 )
-from ocu_server.experiment.store import Store
+from ocu_server.experiment.store import Store, TrialRecord
 from ocu_server.experiment.study import parse_study
 from ocu_server.trial.types import Event, TrialState
 
@@ -79,11 +86,13 @@ def status_for_error(exc: StudyError) -> int:
 
 @dataclass
 class LiveTrial:
-    """A study trial running as a live session."""
+    """A study trial running as a live session: in this process (``run``: its Trial and
+    recorder here) or in a worker process (``run`` None, ``session`` a RemoteSession)."""
 
-    run: PreparedTrial
-    session: Session
+    record: TrialRecord
+    session: AnySession
     study: str
+    run: PreparedTrial | None = None
     tlx_token: str = field(default_factory=lambda: secrets.token_urlsafe(16))
     finished: bool = False
     initial_prompts: list[dict[str, Any]] = field(default_factory=list)
@@ -93,7 +102,7 @@ class LiveTrial:
 
     @property
     def trial_id(self) -> int:
-        return self.run.record.id
+        return self.record.id
 
 
 class ExperimentState:
@@ -141,7 +150,7 @@ def tlx_prompt(trial_id: int, token: str, form: dict[str, Any]) -> dict[str, Any
             "submit": f"/api/experiment/trials/{trial_id}/tlx", "token": token}
 
 
-def _send_prompt(session: Session, prompt: dict[str, Any]) -> None:
+def _send_prompt(session: AnySession, prompt: dict[str, Any]) -> None:
     t = session.latest.t if session.latest is not None else 0.0
     text = TaskPromptMessage(t=round(t, 4), prompt=prompt).model_dump_json()
     for c in list(session.clients.values()):
@@ -319,42 +328,131 @@ async def start_trial(request: Request, study: str, code: str,
         raise HTTPException(429, f"at most {settings.max_sessions} sessions")
     # A finished trial's session (kept for its TLX prompt) makes way for the next one.
     for tid, lt in list(st.live.items()):
-        if lt.finished and lt.study == study and lt.run.record.participant == code:
+        if lt.finished and lt.study == study and lt.record.participant == code:
             del st.live[tid]
             await manager.delete(lt.session.id)
     req = StartTrial(participant=code, trial_id=b.trial_id, force=b.force)
     override = {"sim_rate_hz": settings.sim_rate_hz}
+    plan = plan_trial(st.store, st.service.trial_to_start(study, req), config_override=override)
+    if manager.pool is not None:
+        lt = await _start_in_worker(st, manager, plan, study, req)
+    else:
+        lt = await _start_in_process(st, manager, plan, study, req)
+    tid = lt.trial_id
+    return StartedOut(trial=TrialOut.of(st.store.get_trial(tid)), session=lt.session.id,
+                      ws=f"/ws/sessions/{lt.session.id}",
+                      watch=f"/?session={lt.session.id}&role=observer")
+
+
+def _labels(config: Any) -> tuple[str, str]:
+    """A study trial's (mode, switcher) as its session shows them."""
+    return str(getattr(config.mode, "value", config.mode)), str(config.switcher)
+
+
+async def _start_in_process(st: ExperimentState, manager: SessionManager, plan: TrialPlan,
+                            study: str, req: StartTrial) -> LiveTrial:
     # Store reads and writes on the loop (one connection); the slow part (arena load, Trial
     # construction: 0.2-0.5 s) in a worker thread, so no other session's stream stalls.
-    plan = plan_trial(st.store, st.service.trial_to_start(study, req), config_override=override)
     built = await asyncio.to_thread(build_planned_trial, plan)
     run = start_built_trial(st.store, plan, built, simulated=req.simulated, force=req.force)
     tid = run.record.id
-    cfg = run.trial.config
+    mode, switcher = _labels(run.trial.config)
     try:
         session = await manager.adopt(run.trial, run.trial.arena, arena_name=run.record.arena,
-                                      mode=str(getattr(cfg.mode, "value", cfg.mode)),
-                                      switcher=str(cfg.switcher), seed=int(run.record.seed or 0),
-                                      session_id=f"trial-{tid}")
+                                      mode=mode, switcher=switcher,
+                                      seed=int(run.record.seed or 0), session_id=f"trial-{tid}")
     except (SessionLimitError, ValueError) as exc:
         st.service.abort(run, AbortTrial(reason=f"could not start the session: {exc}"))
         raise HTTPException(429 if isinstance(exc, SessionLimitError) else 409,
                             str(exc)) from None
-    lt = LiveTrial(run=run, session=session, study=study)
+    lt = LiveTrial(record=run.record, session=session, study=study, run=run)
     lt.initial_prompts = [e.data for e in run.trial.events if e.type == "task_prompt"] \
         if run.is_baseline else []
     st.live[tid] = lt
     session.tick_listeners.append(lambda s, ev: _on_tick(st, lt, s, ev))
     session.close_listeners.append(lambda _s: _on_close(st, lt))
+    session.fail_listeners.append(lambda s: _on_failed(st, lt, s.failed or "failed"))
     run.recorder.mark(run.trial.t, "trial_start", note="started from the console")
-    return StartedOut(trial=TrialOut.of(st.store.get_trial(tid)), session=session.id,
-                      ws=f"/ws/sessions/{session.id}",
-                      watch=f"/?session={session.id}&role=observer")
+    return lt
+
+
+async def _start_in_worker(st: ExperimentState, manager: SessionManager, plan: TrialPlan,
+                           study: str, req: StartTrial) -> LiveTrial:
+    """Build, tick and record the trial in a worker; this process marks it running (with the
+    placements the worker drew) and writes its rows."""
+    tid = plan.record.id
+    mode, switcher = _labels(plan.config)
+    started: list[TrialRecord] = []
+
+    def begin(placements: Any) -> None:  # as start_built_trial, on the loop
+        started.append(st.store.start_trial(
+            tid, seed=plan.seed, config=plan.config.model_dump(mode="json"),
+            simulated=req.simulated, placements=placements, force=req.force))
+
+    link = RemoteStudy(st)
+    try:
+        session = await manager.adopt_plan(plan, begin, link, mode=mode, switcher=switcher,
+                                           session_id=f"trial-{tid}")
+    except (SessionLimitError, ValueError, LookupError) as exc:
+        if started:  # it was marked running: end it as in-process
+            st.store.finish_trial(tid, "aborted", reason=f"could not start the session: {exc}")
+        raise HTTPException(429 if isinstance(exc, SessionLimitError) else 409,
+                            str(exc)) from None
+    lt = LiveTrial(record=started[0], session=session, study=study)
+    link.lt = lt
+    st.live[tid] = lt
+    session.close_listeners.append(lambda _s: _on_close(st, lt))
+    return lt
+
+
+class RemoteStudy:
+    """The front's end of a study trial in a worker (``workers.StudyLink``): writes the rows
+    the worker's recorder flushes and ends the trial in the store when the worker says."""
+
+    def __init__(self, st: ExperimentState) -> None:
+        self.st = st
+        self.lt: LiveTrial | None = None
+        self.rows_written = 0
+
+    def _live(self) -> LiveTrial:
+        assert self.lt is not None, "rows before the trial started"
+        return self.lt
+
+    def on_rows(self, rows: Any) -> None:
+        lt = self._live()
+        try:
+            self.st.store.append_log(lt.trial_id, rows.samples, rows.events, rows.task_items,
+                                     rows.task_answers, scans=rows.scans, plans=rows.plans)
+            self.rows_written += 1
+        except Exception as exc:  # a study must not go on silently without its record
+            log.exception("trial %s: its rows could not be written", lt.trial_id)
+            reason = f"recording failed: {type(exc).__name__}: {exc}"
+            assert isinstance(lt.session, RemoteSession)
+            lt.session.fail(reason)
+            self.on_failed(reason)
+
+    def on_end(self, status: str, reason: str, sim_time_s: float) -> None:
+        lt = self._live()
+        lt.finished = True
+        st = self.st
+        if status == "completed":
+            st.store.finish_trial(lt.trial_id, "completed", reason=reason,
+                                  sim_time_s=sim_time_s)
+            lt.tlx = tlx_prompt(lt.trial_id, lt.tlx_token, st.service.tlx_form())
+            assert isinstance(lt.session, RemoteSession)
+            lt.session.tell("study_tlx", lt.session.id, lt.tlx)
+        else:
+            st.store.finish_trial(lt.trial_id, "aborted", reason=reason, sim_time_s=sim_time_s)
+
+    def on_failed(self, reason: str) -> None:
+        if self.lt is not None:
+            _on_failed(self.st, self.lt, reason)
 
 
 def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
              events: list[Event]) -> None:
-    """Record one tick; complete the trial in the store when the Trial ends."""
+    """Record one tick; complete the trial in the store when the Trial ends (in-process)."""
+    assert lt.run is not None
     if lt.finished:
         if lt.tlx is not None and not set(lt.session.clients) <= lt.tlx_sent_to:
             _send_tlx(lt)  # a client that (re)joined after the end gets the TLX too
@@ -385,16 +483,48 @@ def _send_tlx(lt: LiveTrial) -> None:
 
 
 def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
-    """The session stopped (deleted, server shutdown) while the trial ran: abort it."""
+    """The session stopped (deleted, server shutdown) while the trial ran: abort it (in a
+    worker: the worker ends its recording and the trial, see ``RemoteStudy.on_end``)."""
     if not lt.finished:
         lt.finished = True
+        if lt.run is None:
+            return
         try:
             st.service.abort(lt.run, AbortTrial(reason="the live session was closed"))
         except StudyError as exc:
             log.warning("trial %s: %s", lt.trial_id, exc)
 
 
+def _on_failed(st: ExperimentState, lt: LiveTrial, reason: str) -> None:
+    """The trial's session failed (its ticks, its recorder, its worker process died): the
+    trial is ``incomplete`` with the reason; what was recorded stays."""
+    if lt.finished:
+        return
+    lt.finished = True
+    if lt.run is not None:  # in-process: commit what the recorder holds first
+        try:
+            lt.run.recorder.close_rows()
+        except Exception:
+            log.exception("trial %s: its last rows could not be written", lt.trial_id)
+    try:
+        st.store.recover_trial(lt.trial_id, reason=f"interrupted: session failed: {reason}")
+    except Exception:
+        log.exception("trial %s: could not be marked incomplete", lt.trial_id)
+
+
 # -------------------------------------------------------------------------- live trials
+async def _call(lt: LiveTrial, kind: str, *args: Any) -> Any:
+    """A study call to the worker of a live trial (``workers.RemoteSession.study_rpc``); a
+    session that is gone or whose worker died: 409, as a trial that is not live."""
+    s = lt.session
+    assert isinstance(s, RemoteSession)
+    try:
+        return await s.study_rpc(kind, *args)
+    except LookupError as exc:
+        raise StudyError("bad_status", f"trial {lt.trial_id}'s session is gone: "
+                         f"{s.failed or exc}") from None
+
+
 @router.get("/trials/{trial_id}", dependencies=[Auth])
 async def trial(request: Request, trial_id: int) -> dict[str, Any]:
     st = _state(request)
@@ -411,7 +541,12 @@ async def abort(request: Request, trial_id: int, body: AbortTrial | None = None)
     st = _state(request)
     manager: SessionManager = request.app.state.manager
     lt = st.live_for(trial_id)
-    out = st.service.abort(lt.run, body or AbortTrial())
+    req = body or AbortTrial()
+    if lt.run is not None:
+        out = st.service.abort(lt.run, req)
+    else:
+        await _call(lt, "study_abort", req.reason)  # its end is written by now
+        out = TrialOut.of(st.store.get_trial(trial_id))
     lt.finished = True
     st.live.pop(trial_id, None)
     await manager.delete(lt.session.id)
@@ -428,7 +563,11 @@ async def retry(request: Request, trial_id: int) -> TrialOut:
 async def mark(request: Request, trial_id: int, body: MarkEvent) -> None:
     """A hand mark: ``trial_start``, ``trial_end``, ``task_start``, ``task_end``, ``note``."""
     st = _state(request)
-    st.service.mark(st.live_for(trial_id).run, body)
+    lt = st.live_for(trial_id)
+    if lt.run is not None:
+        st.service.mark(lt.run, body)
+    else:
+        await _call(lt, "study_mark", body)
 
 
 @router.post("/trials/{trial_id}/trigger", dependencies=[Auth])
@@ -436,9 +575,12 @@ async def trigger(request: Request, trial_id: int, body: Trigger) -> dict[str, A
     """Trigger laser noise or a secondary task now; a task prompt goes to the session."""
     st = _state(request)
     lt = st.live_for(trial_id)
-    prompt = st.service.trigger(lt.run, body)
-    if prompt is not None:
-        _send_prompt(lt.session, prompt)
+    if lt.run is not None:
+        prompt = st.service.trigger(lt.run, body)
+        if prompt is not None:
+            _send_prompt(lt.session, prompt)
+    else:  # the worker sends the prompt to the session's clients
+        prompt = await _call(lt, "study_trigger", body)
     return {"kind": body.kind, "prompt_id": None if prompt is None else prompt.get("id")}
 
 
@@ -488,6 +630,8 @@ async def submit_tlx(request: Request, trial_id: int, body: dict[str, Any],
     out = st.service.submit_tlx(trial_id, body)
     if lt is not None:
         lt.tlx = None  # stored: no more prompts to late joiners
+        if isinstance(lt.session, RemoteSession):
+            lt.session.tell("study_tlx", lt.session.id, None)
     return out
 
 

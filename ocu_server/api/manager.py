@@ -3,8 +3,8 @@
 Arena loading, Trial construction and the hello's map encoding run in a worker thread, never on
 the event loop (other sessions keep ticking meanwhile). With ``settings.workers`` > 0 (after
 :meth:`SessionManager.start_workers`) free sessions run in worker processes
-(:class:`~ocu_server.api.workers.RemoteSession`); adopted (study) trials stay in this process,
-where their recorder and console live.
+(:class:`~ocu_server.api.workers.RemoteSession`), study trials too (:meth:`SessionManager.
+adopt_plan`: built and recorded in the worker, written to the study database here).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from ocu_server.api.encode import arena_message
 from ocu_server.api.protocol import ArenaMsg
 from ocu_server.api.session import Session, phase_for
 from ocu_server.api.settings import ServerSettings
-from ocu_server.api.workers import RemoteSession, WorkerPool, resolve_workers
+from ocu_server.api.workers import RemoteSession, StudyLink, WorkerPool, resolve_workers
 from ocu_server.trial import Trial
 
 AnySession = Session | RemoteSession
@@ -142,6 +142,31 @@ class SessionManager:
             session.adopted = True
             return session
 
+    async def adopt_plan(self, plan: Any, begin: Callable[[Any], object], link: StudyLink, *,
+                         mode: str, switcher: str, session_id: str | None = None,
+                         ) -> RemoteSession:
+        """Run a study's planned trial (``experiment.session.TrialPlan``) in a worker process
+        (worker mode only): the worker builds it, ``begin(placements)`` marks it running in
+        the store (a StudyError there drops the built trial), then it ticks and records;
+        ``link`` gets its rows and its end (see ``api.worker_study``)."""
+        assert self.pool is not None
+        async with self._lock:
+            sid = self._new_id(session_id)
+            period = 1.0 / float(plan.config.sim_rate_hz) / self.settings.time_scale
+            session, placements = await self.pool.create_study(
+                sid, plan, mode, switcher, phase_for(self._created, period))
+            try:
+                begin(placements)
+                await session.start_study(link)
+            except BaseException:
+                session.closed = True
+                session.worker.sessions.pop(sid, None)
+                session.worker.channel.send(("stop", sid))
+                raise
+            self._created += 1
+            self.sessions[sid] = session
+            return session
+
     async def restart(self, session_id: str) -> AnySession:
         """Replace a session by a fresh Trial of the same arena, config and seed under the
         same id (its clients are closed with 4410 and reconnect). ``KeyError`` if unknown,
@@ -149,6 +174,9 @@ class SessionManager:
         old = self.sessions.get(session_id)
         if old is None:
             raise KeyError(session_id)
+        if old.adopted:
+            raise ValueError(f"session {session_id!r} runs a prebuilt (study) trial: abort "
+                             "and retry the trial instead")
         if isinstance(old, RemoteSession):
             async with self._lock:
                 if self.sessions.get(session_id) is old:
@@ -156,9 +184,6 @@ class SessionManager:
                 await old.stop()
             return await self._create_remote(old.arena_name, old.mode, old.switcher, old.seed,
                                              session_id)
-        if old.adopted:
-            raise ValueError(f"session {session_id!r} runs a prebuilt (study) trial: abort "
-                             "and retry the trial instead")
         config, seed, arena = old.trial.config, old.trial.seed, old.arena
 
         def build() -> Trial:

@@ -12,6 +12,18 @@ the front writes it as-is (no re-encoding).
 Messages are small pickled tuples (see ``Worker._dispatch`` and ``WorkerPool._dispatch``); both
 directions use a :class:`Channel`, an asyncio protocol on the pipe's socket: neither event loop
 ever blocks on the pipe (so two full pipes cannot dead-lock each other).
+
+Study trials (the experimenter's ``start``) run here too (``worker_study.StudyRunner``): the
+recorder samples each tick in the worker and its flushes (~1 s) go to the front as ``rows``,
+which only the front writes to the study database.
+
+The worker -> front buffer is bounded (:class:`PipeLimits`): once more than ``high`` bytes wait
+for the front (it does not keep up), droppable frames (state, layers) are dropped, counted, as a
+socket outbox drops them; recorder rows are never dropped: they are held in the worker
+(backpressure) and sent when the pipe drains; a trial whose rows were held longer than
+``hold_s`` fails loudly (its rows still go out, then ``failed``: the trial is stored
+``incomplete``). Past ``hard`` bytes (the front reads nothing any more) every session of the
+worker fails the same way.
 """
 
 from __future__ import annotations
@@ -23,18 +35,39 @@ import pickle
 import socket
 import struct
 from collections.abc import Callable
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from ocu_server.api.session import ClientConn, Session
+from ocu_server.api.session import ClientConn, Session, announce_failed
 from ocu_server.api.settings import ServerSettings
 from ocu_server.trial.types import TrialState
+
+if TYPE_CHECKING:
+    from ocu_server.api.worker_study import StudyRunner
 
 log = logging.getLogger("ocu_server.api")
 
 LOAD_REPORT_S = 1.0  # how often a worker reports its sessions' tick cost and errors (s)
 
 Msg = tuple[Any, ...]
+
+
+@dataclass(frozen=True)
+class PipeLimits:
+    """Bounds of the worker -> front buffer (bytes queued in the worker's transport, on top of
+    the kernel's socket buffer) and of held recorder rows."""
+
+    high: int = 1 << 20  # over this: drop droppable frames, hold recorder rows
+    low: int = 1 << 18  # under this again: send normally (transport's low-water mark)
+    hard: int = 64 << 20  # over this: fail every session of the worker
+    hold_s: float = 30.0  # wall s a study trial's rows may be held before the trial fails
+
+
+PIPE_LIMITS = PipeLimits()  # what the pool gives its workers (tests lower it)
+
+# Front -> worker study calls answered as RPCs (see ``Worker._study_rpc``).
+STUDY_RPCS = frozenset(("start_study", "study_mark", "study_trigger", "study_abort"))
 
 
 class Channel(asyncio.Protocol):
@@ -45,27 +78,52 @@ class Channel(asyncio.Protocol):
     wake-ups on every frame) the front's relay cost ~0.26-0.31 ms of CPU per tick and session,
     with this protocol ~0.18-0.23 ms (paired runs, 10 autonomy sessions, 2 workers)."""
 
-    def __init__(self, on_batch: Callable[[list[Msg]], None], on_eof: Callable[[], None]) -> None:
+    def __init__(self, on_batch: Callable[[list[Msg]], None], on_eof: Callable[[], None],
+                 limits: PipeLimits | None = None,
+                 on_overflow: Callable[[int], None] | None = None) -> None:
         self._on_batch, self._on_eof = on_batch, on_eof
         self._loop = asyncio.get_running_loop()
         self._buf = bytearray()
         self._out: list[Msg] = []
         self._transport: asyncio.Transport | None = None
         self.closed = False
+        self.limits = limits
+        self._on_overflow = on_overflow
+        self.congested = False  # over ``limits.high`` until drained under ``limits.low``
+        self.overflowed = False
+        self.peak = 0  # the largest write buffer seen (bytes)
 
     @classmethod
     async def open(cls, conn: Connection, on_batch: Callable[[list[Msg]], None],
-                   on_eof: Callable[[], None]) -> Channel:
+                   on_eof: Callable[[], None], limits: PipeLimits | None = None,
+                   on_overflow: Callable[[int], None] | None = None) -> Channel:
+        """``limits`` (the worker's end): bound what waits for the other end (see the module
+        docstring); ``on_overflow(bytes)`` once past ``limits.hard``."""
         sock = socket.socket(fileno=os.dup(conn.fileno()))
         conn.close()
         sock.setblocking(False)
-        ch = cls(on_batch, on_eof)
+        ch = cls(on_batch, on_eof, limits, on_overflow)
         await ch._loop.connect_accepted_socket(lambda: ch, sock=sock)
         return ch
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         assert isinstance(transport, asyncio.Transport)
         self._transport = transport
+        if self.limits is not None:
+            transport.set_write_buffer_limits(high=self.limits.high, low=self.limits.low)
+
+    def set_limits(self, limits: PipeLimits) -> None:
+        self.limits = limits
+        self.overflowed = False
+        if self._transport is not None:
+            self._transport.set_write_buffer_limits(high=limits.high, low=limits.low)
+
+    def pause_writing(self) -> None:  # the transport's buffer passed ``limits.high``
+        if self.limits is not None:
+            self.congested = True
+
+    def resume_writing(self) -> None:  # ... and drained under ``limits.low``
+        self.congested = False
 
     def connection_lost(self, exc: Exception | None) -> None:
         if not self.closed:
@@ -85,6 +143,22 @@ class Channel(asyncio.Protocol):
             return
         data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
         self._transport.write(_HEADER.pack(len(data)) + data)
+        if self.limits is not None:
+            size = self._transport.get_write_buffer_size()
+            self.peak = max(self.peak, size)
+            if size > self.limits.hard and not self.overflowed:
+                self.overflowed = True
+                if self._on_overflow is not None:
+                    self._on_overflow(size)
+
+    def pause_reading(self) -> None:
+        """Stop reading the other end (tests: a front that does not keep up)."""
+        if self._transport is not None:
+            self._transport.pause_reading()
+
+    def resume_reading(self) -> None:
+        if self._transport is not None:
+            self._transport.resume_reading()
 
     def data_received(self, data: bytes) -> None:
         buf = self._buf
@@ -125,6 +199,9 @@ class RelayClient(ClientConn):
 
     def send(self, text: str, droppable: bool = False) -> None:
         if self._close is None:
+            if droppable and self._ch.congested:  # the front is behind: as an outbox would
+                self.dropped_states += 1
+                return
             self._ch.send(("send", self._sid, self.id, text, droppable))
 
     def close_after_flush(self, code: int, reason: str) -> None:
@@ -143,13 +220,32 @@ def slim(state: TrialState | None) -> tuple[int, float, float, float, float, str
 
 class EngineSession(Session):
     """A :class:`Session` in a worker: broadcasts go to the front as one message per tick
-    (``("frames", sid, frames, slim)``) instead of one per client; lease changes are told."""
+    (``("frames", sid, frames, slim)``) instead of one per client; lease changes are told.
+    While the pipe is congested its droppable frames (and the slim state) are dropped and
+    counted in ``pipe_dropped``."""
 
     channel: Channel
+    pipe_dropped = 0
 
     def _broadcast(self, frames: list[tuple[str, bool]]) -> None:
+        if self.channel.congested:
+            kept = [f for f in frames if not f[1]]
+            self.pipe_dropped += len(frames) - len(kept)
+            if kept and self.clients:
+                self.channel.send(("frames", self.id, kept, None))
+            return
         self.channel.send(("frames", self.id, frames if self.clients else None,
                            slim(self.latest)))
+
+    def fail(self, reason: str) -> None:
+        """Fail the session from outside its tick loop (as a session whose ticks fail)."""
+        if self.closed:
+            return
+        self.failed = reason
+        self.closed = True
+        if self._task is not None:
+            self._task.cancel()
+        announce_failed(self, reason)
 
     def _set_driver(self, client_id: str | None) -> None:
         super()._set_driver(client_id)
@@ -161,14 +257,26 @@ class Worker:
 
     channel: Channel
 
-    def __init__(self, index: int, settings: ServerSettings) -> None:
+    def __init__(self, index: int, settings: ServerSettings,
+                 limits: PipeLimits | None = None) -> None:
         self.index = index
         self.settings = settings
+        self.limits = limits if limits is not None else PipeLimits()
         self.sessions: dict[str, EngineSession] = {}
         self.clients: dict[tuple[str, str], RelayClient] = {}
+        self.studies: dict[str, StudyRunner] = {}  # study sessions' runners (worker_study)
+        self._built: dict[str, tuple[EngineSession, Any]] = {}  # studies built, not started
         self.done = asyncio.Event()
         self.loop = asyncio.get_running_loop()
         self._tasks: set[asyncio.Task[Any]] = set()
+
+    def overflow(self, size: int) -> None:
+        """The front has not read ``size`` bytes (> ``limits.hard``): fail every session."""
+        reason = (f"worker {self.index}: {size} bytes wait for the front process "
+                  f"(limit {self.limits.hard}); it is not reading: sessions failed")
+        log.error("%s", reason)
+        for s in list(self.sessions.values()):
+            s.fail(reason)
 
     def _spawn(self, coro: Any) -> None:
         task = self.loop.create_task(coro)
@@ -229,8 +337,91 @@ class Worker:
                 t = s.trial
                 ok = t.request_loa(t.t, loa, Initiator.SYSTEM, person=True)
                 self.channel.send(("rpc", rid, True, (t.loa.value, bool(ok))))
+        elif kind in STUDY_RPCS:
+            self._study_rpc(msg)
+        elif kind == "create_study":
+            self._spawn(self._create_study(*msg[1:]))
+        elif kind == "study_tlx":
+            _, sid, prompt = msg
+            if (runner := self.studies.get(sid)) is not None:
+                runner.set_tlx(prompt)
+        elif kind == "limits":  # new pipe bounds (tests; an operator's tuning)
+            self.set_limits(msg[1])
         elif kind == "exit":
             self.done.set()
+
+    def set_limits(self, limits: PipeLimits) -> None:
+        self.limits = limits
+        for runner in self.studies.values():
+            runner.limits = limits
+        self.channel.set_limits(limits)
+
+    def _study_rpc(self, msg: Msg) -> None:
+        """``start_study``, ``study_mark``, ``study_trigger``, ``study_abort`` (rid, sid, ...):
+        answered with ``rpc``; a StudyError as ``("StudyError", code, message)``."""
+        from ocu_server.experiment.errors import StudyError
+
+        kind, rid, sid, *args = msg
+        try:
+            value: Any = None
+            if kind == "start_study":
+                self._start_study(sid)
+            else:
+                runner = self.studies.get(sid)
+                if runner is None or runner.session.closed:
+                    raise LookupError(f"no study session {sid}")
+                value = getattr(runner, kind.removeprefix("study_"))(*args)
+        except StudyError as exc:
+            self.channel.send(("rpc", rid, False, ("StudyError", exc.code, exc.message)))
+            return
+        except Exception as exc:
+            self.channel.send(("rpc", rid, False, _portable(exc)))
+            return
+        self.channel.send(("rpc", rid, True, value))
+
+    async def _create_study(self, rid: int, sid: str, plan: Any, mode: str, switcher: str,
+                            phase_s: float) -> None:
+        """Build a study trial's Trial (``experiment.session.build_planned_trial``) and its
+        engine; answer the placements. It ticks from ``start_study`` on (after the front has
+        marked the trial running in the store); ``stop`` drops it."""
+        from ocu_server.api.encode import arena_message
+        from ocu_server.experiment.session import build_planned_trial
+        from ocu_server.tasks.floor_plan import placements_of
+
+        def build() -> tuple[Any, Any]:
+            trial = build_planned_trial(plan)
+            return trial, arena_message(trial.arena)
+
+        try:
+            trial, amsg = await asyncio.to_thread(build)
+            s = EngineSession(sid, trial.arena, trial, self.settings,
+                              arena_name=plan.record.arena, mode=mode, switcher=switcher,
+                              seed=int(plan.seed), phase_s=phase_s, arena_msg=amsg)
+            s.adopted = True
+            placements = placements_of(trial.arena)
+        except Exception as exc:
+            from ocu_server.experiment.errors import StudyError
+
+            value = (("StudyError", exc.code, exc.message) if isinstance(exc, StudyError)
+                     else _portable(exc))
+            self.channel.send(("rpc", rid, False, value))
+            return
+        self._built[sid] = (s, plan)
+        self.channel.send(("rpc", rid, True, placements))
+
+    def _start_study(self, sid: str) -> None:
+        from ocu_server.api.worker_study import StudyRunner
+
+        s, plan = self._built.pop(sid)
+        s.channel = self.channel
+        runner = StudyRunner(s, plan, self.channel, self.limits)
+        s.tick_listeners.append(runner.on_tick)
+        s.fail_listeners.append(runner.on_failed)  # its rows go out before ``failed``
+        s.fail_listeners.append(
+            lambda x: self.channel.send(("failed", x.id, x.failed or "failed")))
+        self.studies[sid] = runner
+        self.sessions[sid] = s
+        s.start()
 
     async def _create(self, rid: int, sid: str, arena: str, mode: str, switcher: str,
                       seed: int, phase_s: float) -> None:
@@ -263,6 +454,10 @@ class Worker:
 
     async def _stop(self, sid: str) -> None:
         s = self.sessions.pop(sid, None)
+        self._built.pop(sid, None)
+        runner = self.studies.pop(sid, None)
+        if runner is not None and not runner.ended and (s is None or not s.closed):
+            runner.end("aborted", "the live session was closed")  # as experimenter._on_close
         for key in [k for k in self.clients if k[0] == sid]:
             del self.clients[key]
         if s is not None:
@@ -272,9 +467,11 @@ class Worker:
         """Every ``LOAD_REPORT_S``: each session's mean tick work (s), failed ticks, error."""
         while True:
             await asyncio.sleep(LOAD_REPORT_S)
-            load = {sid: (float(s.stats.work.percentile(50)), s.failed_ticks, s.last_error)
+            load = {sid: (float(s.stats.work.percentile(50)), s.failed_ticks, s.last_error,
+                          s.pipe_dropped + sum(c.dropped_states for k, c in self.clients.items()
+                                               if k[0] == sid))
                     for sid, s in self.sessions.items()}
-            self.channel.send(("load", load))
+            self.channel.send(("load", load, self.channel.peak))
 
 
 def _portable(exc: Exception) -> Exception:
@@ -288,9 +485,10 @@ def _portable(exc: Exception) -> Exception:
         return ValueError(f"{type(exc).__name__}: {exc}")
 
 
-async def _serve(conn: Connection, index: int, settings: ServerSettings) -> None:
-    w = Worker(index, settings)
-    w.channel = await Channel.open(conn, w._on_batch, w.done.set)
+async def _serve(conn: Connection, index: int, settings: ServerSettings,
+                 limits: PipeLimits) -> None:
+    w = Worker(index, settings, limits)
+    w.channel = await Channel.open(conn, w._on_batch, w.done.set, limits, w.overflow)
     w.channel.send(("ready", os.getpid()))
     reporter = asyncio.create_task(w.report())
     await w.done.wait()  # the front said exit, or its end of the pipe is gone
@@ -300,7 +498,8 @@ async def _serve(conn: Connection, index: int, settings: ServerSettings) -> None
     w.channel.close()
 
 
-def worker_main(conn: Connection, index: int, settings_json: str) -> None:
+def worker_main(conn: Connection, index: int, settings_json: str,
+                limits: PipeLimits | None = None) -> None:
     """Entry point of a worker process (``multiprocessing`` spawn context)."""
     import signal
 
@@ -314,4 +513,4 @@ def worker_main(conn: Connection, index: int, settings_json: str) -> None:
 
     gc.collect()
     gc.freeze()  # as the front's freeze_baseline: full collections scan only the sessions
-    asyncio.run(_serve(conn, index, settings))
+    asyncio.run(_serve(conn, index, settings, limits if limits is not None else PipeLimits()))

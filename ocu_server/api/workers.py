@@ -14,6 +14,11 @@ second), a session not yet measured counted as the pool's median. A worker that 
 its sessions: they fail like a session whose ticks fail (clients get ``session_failed`` and
 close 1011, ``fail_listeners`` run: the default session is recreated on a live worker) and a
 replacement worker is started.
+
+Study trials run in workers too (:meth:`WorkerPool.create_study`, ``worker_study``): the
+worker records, the front writes the rows it sends to the study database through the trial's
+:class:`StudyLink` (the experimenter's), which also ends the trial in the store, or marks it
+``incomplete`` with the reason when its session fails or its worker dies.
 """
 
 from __future__ import annotations
@@ -27,8 +32,9 @@ import time
 import uuid
 from collections.abc import Callable
 from multiprocessing.process import BaseProcess
-from typing import Any
+from typing import Any, Protocol
 
+from ocu_server.api import worker_engine
 from ocu_server.api.protocol import ClientMessage, ErrorMessage
 from ocu_server.api.session import ClientConn, announce_closed, announce_failed, session_info
 from ocu_server.api.settings import ServerSettings
@@ -42,6 +48,32 @@ WORKER_START_S = 120.0  # a worker not ready by then is given up (imports, numba
 
 class WorkerGoneError(LookupError):
     """The worker of a session died (or the session is gone from it)."""
+
+
+class StudyLink(Protocol):
+    """The front's end of a study trial running in a worker (``api.experimenter``): called on
+    the event loop, in the order the worker sent."""
+
+    def on_rows(self, rows: Any) -> None:
+        """A recorder flush (``LogRows``): write it to the study database."""
+
+    def on_end(self, status: str, reason: str, sim_time_s: float) -> None:
+        """The recording ended (every row sent): end the trial in the store."""
+
+    def on_failed(self, reason: str) -> None:
+        """Its session failed or its worker died: the trial is ``incomplete``."""
+
+
+def _rpc_error(value: Any) -> Exception:
+    """An RPC's error answer as an exception (a StudyError travels as a tuple: it does not
+    pickle)."""
+    if isinstance(value, Exception):
+        return value
+    if isinstance(value, tuple) and len(value) == 3 and value[0] == "StudyError":
+        from ocu_server.experiment.errors import StudyError
+
+        return StudyError(str(value[1]), str(value[2]))
+    return WorkerGoneError(str(value))
 
 
 class SlimState:
@@ -65,7 +97,9 @@ class WorkerHandle:
         self.ready: asyncio.Future[int] = asyncio.get_running_loop().create_future()
         self.alive = True
         self.sessions: dict[str, RemoteSession] = {}
+        self.studies: dict[str, StudyLink] = {}  # study sessions until their recording ends
         self.work: dict[str, float] = {}  # session id -> median tick work (s)
+        self.pipe_peak = 0  # the most bytes its pipe held for the front (worker's transport)
 
     def load(self, fallback: float) -> float:
         return sum(self.work.get(sid, fallback) for sid in self.sessions)
@@ -92,7 +126,8 @@ class WorkerPool:
     async def _spawn(self, index: int) -> WorkerHandle:
         front, back = self._ctx.Pipe(duplex=True)
         proc = self._ctx.Process(target=worker_main, name=f"ocu-worker-{index}",
-                                 args=(back, index, self.settings.model_dump_json()),
+                                 args=(back, index, self.settings.model_dump_json(),
+                                       worker_engine.PIPE_LIMITS),
                                  daemon=True)
         proc.start()
         back.close()
@@ -134,8 +169,22 @@ class WorkerPool:
             s = w.sessions.get(sid)
             if s is not None:
                 s.on_driver(driver)
+        elif kind == "rows":
+            _, sid, rows = msg
+            link = w.studies.get(sid)
+            if link is not None:
+                link.on_rows(rows)
+            else:
+                log.error("worker %d: rows of study session %s arrived after its end; not "
+                          "written", w.index, sid)
+        elif kind == "study_end":
+            _, sid, status, reason, sim_time_s = msg
+            if (link := w.studies.pop(sid, None)) is not None:
+                link.on_end(status, reason, sim_time_s)
         elif kind == "failed":
             _, sid, reason = msg
+            if (link := w.studies.pop(sid, None)) is not None:
+                link.on_failed(reason)
             s = w.sessions.pop(sid, None)
             if s is not None:
                 s.on_failed(reason, notify=False)  # the engine told its clients already
@@ -146,13 +195,14 @@ class WorkerPool:
                 if ok:
                     fut.set_result(value)
                 else:
-                    fut.set_exception(value if isinstance(value, Exception)
-                                      else WorkerGoneError(str(value)))
+                    fut.set_exception(_rpc_error(value))
         elif kind == "load":
+            w.pipe_peak = msg[2]
             w.work = {sid: v[0] for sid, v in msg[1].items()}
-            for sid, (_, failed_ticks, last_error) in msg[1].items():
+            for sid, (_, failed_ticks, last_error, dropped) in msg[1].items():
                 if (s := w.sessions.get(sid)) is not None:
-                    s.failed_ticks, s.last_error = failed_ticks, last_error
+                    s.failed_ticks, s.last_error, s.pipe_dropped = failed_ticks, last_error, \
+                        dropped
         elif kind == "ready":
             w.pid = msg[1]
             if not w.ready.done():
@@ -177,6 +227,12 @@ class WorkerPool:
         for s in list(w.sessions.values()):  # their pending RPCs (detail) fail at once
             s.fail_rpcs(WorkerGoneError(reason))
         sessions, w.sessions = list(w.sessions.values()), {}
+        links, w.studies = list(w.studies.values()), {}
+        for link in links:  # the study trials: incomplete, naming the worker
+            try:
+                link.on_failed(reason)
+            except Exception:
+                log.exception("worker %d: a study trial could not be marked failed", w.index)
         if not w.ready.done():
             w.ready.set_exception(WorkerGoneError(reason))
         for s in sessions:
@@ -230,6 +286,25 @@ class WorkerPool:
             raise
         return s
 
+    async def create_study(self, sid: str, plan: Any, mode: str, switcher: str,
+                           phase_s: float) -> tuple[RemoteSession, Any]:
+        """Build a study trial (``experiment.session.TrialPlan``) in the least loaded worker:
+        its session (not ticking until :meth:`RemoteSession.start_study`) and the placements
+        the Trial drew (for ``Store.start_trial``)."""
+        w = await self.place()
+        s = RemoteSession(sid, self, w, self.settings, arena_name=plan.record.arena, mode=mode,
+                          switcher=switcher, seed=int(plan.seed),
+                          dt=1.0 / float(plan.config.sim_rate_hz))
+        s.adopted = True
+        w.sessions[sid] = s
+        try:
+            placements = await s.track(self.rpc(w, "create_study", sid, plan, mode, switcher,
+                                                phase_s))
+        except BaseException:
+            w.sessions.pop(sid, None)
+            raise
+        return s, placements
+
     async def close(self) -> None:
         self._closing = True
         for w in self.workers:
@@ -250,8 +325,9 @@ class RemoteSession:
     ``trial`` here (studies and the Foxglove view use in-process sessions).
     """
 
-    adopted = False
+    adopted = False  # True for a study trial's session (not restartable)
     trial = None
+    pipe_dropped = 0  # droppable frames its worker dropped while the pipe was congested
 
     def __init__(self, session_id: str, pool: WorkerPool, worker: WorkerHandle,
                  settings: ServerSettings, *, arena_name: str, mode: str, switcher: str,
@@ -369,6 +445,37 @@ class RemoteSession:
         out: tuple[str, bool] = await self.track(self.pool.rpc(self.worker, "loa", self.id, loa))
         return out
 
+    async def start_study(self, link: StudyLink) -> None:
+        """Start a built study trial (its recorder and tick loop); ``link`` gets its rows."""
+        self.worker.studies[self.id] = link
+        try:
+            await self.study_rpc("start_study")
+        except BaseException:
+            self.worker.studies.pop(self.id, None)
+            raise
+
+    async def study_rpc(self, kind: str, *args: Any) -> Any:
+        """A study call in the worker (``study_mark``, ``study_trigger``, ``study_abort``):
+        its answer; StudyError as in-process, WorkerGoneError if the session is gone."""
+        if self.closed:
+            raise WorkerGoneError(f"session {self.id} is closed")
+        return await self.track(self.pool.rpc(self.worker, kind, self.id, *args))
+
+    def tell(self, *msg: Any) -> None:
+        """A one-way message to the worker (``study_tlx``)."""
+        if not self.closed:
+            self.worker.channel.send(msg)
+
+    def fail(self, reason: str) -> None:
+        """Fail the session from the front (e.g. its rows could not be written): its engine
+        is stopped, clients get ``session_failed``."""
+        if self.failed is not None:
+            return
+        self.worker.studies.pop(self.id, None)  # its link failed it: no more rows for it
+        self.worker.channel.send(("stop", self.id))
+        self.on_failed(reason, notify=True)
+        self.fail_rpcs(WorkerGoneError(reason))
+
     async def detail_view(self, samples: int = 0) -> dict[str, Any]:
         if self.closed and self.failed is not None:  # its engine is gone: what the front knows
             out = self.info()
@@ -380,6 +487,7 @@ class RemoteSession:
         out["frames"] = {c.id: {"role": c.role, "sent_states": c.sent_states,
                                 "dropped_states": c.dropped_states}
                          for c in self.clients.values()}
+        out["pipe_dropped_states"] = self.pipe_dropped
         return out
 
 

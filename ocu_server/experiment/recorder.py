@@ -18,6 +18,10 @@ flush, in the same transaction.
 With ``store=None`` (a batch worker, which never opens the study database) nothing is
 committed: the whole log stays buffered and :meth:`TrialRecorder.take_rows` hands it over as
 :class:`LogRows`, which the driver process writes with ``Store.append_log``.
+
+With ``sink`` instead of a store (a live study trial in a server worker process, whose front
+process writes the database) each flush, on the same schedule as with a store, hands its rows
+to ``sink(LogRows)``; :meth:`TrialRecorder.close_rows` is the sink's :meth:`finish`.
 """
 
 from __future__ import annotations
@@ -68,7 +72,8 @@ class TrialRecorder:
                  commit_every_wall_s: float = 1.0, sample_every: int = 1,
                  wall_clock: Callable[[], float] = time.monotonic,
                  recording: RecordingConfig | None = None,
-                 config: dict[str, Any] | None = None) -> None:
+                 config: dict[str, Any] | None = None,
+                 sink: Callable[[LogRows], None] | None = None) -> None:
         tr: TrialRecord | None = None
         if store is not None:
             tr = store.get_trial(trial_id)
@@ -77,6 +82,7 @@ class TrialRecorder:
                 raise StudyError("bad_status",
                                  f"trial {trial_id} is {tr.status}; start it first")
         self.store = store
+        self.sink = None if store is not None else sink
         self.trial_id = trial_id
         self.commit_every_s = commit_every_s
         self.commit_every_wall_s = commit_every_wall_s
@@ -228,7 +234,7 @@ class TrialRecorder:
 
     # -- committing -------------------------------------------------------------------------
     def maybe_flush(self) -> bool:
-        if self.store is None:  # buffered: the caller takes the rows at the end
+        if self.store is None and self.sink is None:  # buffered: the caller takes the rows
             return False
         due_sim = self._last_t - self._last_commit_t >= self.commit_every_s - 1e-9
         due_wall = self._clock() - self._last_commit_wall >= self.commit_every_wall_s
@@ -238,13 +244,18 @@ class TrialRecorder:
         return False
 
     def flush(self) -> None:
-        """Commit everything buffered (one transaction); no-op without a store."""
-        if self.store is None:
+        """Commit everything buffered (one transaction; or hand it to the sink); no-op
+        without a store or sink."""
+        if self.store is None and self.sink is None:
             return
         if self._samples or self._events or self._items or self._answers or self._scans \
                 or self._plans:
-            self.store.append_log(self.trial_id, self._samples, self._events, self._items,
-                                  self._answers, scans=self._scans, plans=self._plans)
+            if self.store is not None:
+                self.store.append_log(self.trial_id, self._samples, self._events, self._items,
+                                      self._answers, scans=self._scans, plans=self._plans)
+            elif self.sink is not None:
+                self.sink(LogRows(self._samples, self._events, self._items, self._answers,
+                                  self._scans, self._plans))
             self.samples_written += len(self._samples)
             self.events_written += len(self._events)
             self.scans_written += len(self._scans)
@@ -267,6 +278,16 @@ class TrialRecorder:
         self._scans, self._plans = [], []
         return rows
 
+    def close_rows(self) -> None:
+        """Flush everything with the last pending plan (even if it came sooner than the
+        interval) and close; the owner of the store then ends the trial (``finish`` with a
+        store, the server's front process with a sink)."""
+        if self._pending_plan is not None:
+            self._plans.append(self._encoded(self._pending_plan))
+            self._pending_plan = None
+        self.flush()
+        self.closed = True
+
     @property
     def last_t(self) -> float:
         """Simulated time (s) of the last recorded tick."""
@@ -278,10 +299,6 @@ class TrialRecorder:
         trial in the store."""
         if self.store is None:
             raise ValueError("a recorder without a store has nothing to finish; take_rows()")
-        if self._pending_plan is not None:
-            self._plans.append(self._encoded(self._pending_plan))
-            self._pending_plan = None
-        self.flush()
-        self.closed = True
+        self.close_rows()
         return self.store.finish_trial(self.trial_id, status, reason=reason,
                                        sim_time_s=self._last_t)
