@@ -26,10 +26,17 @@ from typing import Any
 import httpx
 import pytest
 from server_fixture import LiveServer, run, test_settings
+from test_experiment_server import TOKEN as EXP_TOKEN
+from test_experiment_server import test_abort_and_retry as test_worker_mode_abort_and_retry
+from test_experiment_server import (
+    test_full_study_through_the_server as test_worker_mode_full_study,
+)
 
 from ocu_server.api.protocol import ErrorMessage, StateMessage, TaskPromptMessage
 from ocu_server.api.worker_engine import PipeLimits
 from ocu_server.client import OcuClient
+
+__all__ = ["test_worker_mode_abort_and_retry", "test_worker_mode_full_study"]
 
 TOKEN = "test-token-studyworkers"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -305,3 +312,43 @@ def test_sigkill_of_the_trial_worker_marks_it_incomplete_and_the_server_serves(
         assert len(labels) == 3 and "after the kill" in labels[1]
     for other in others:
         workers.delete_session(other)
+
+
+# ``test_experiment_server``'s full study (training, the conditions in the assigned order,
+# marks, triggers, the secondary task, the TLX prompt to a late joiner; abort and retry) runs
+# here again against a worker-mode server: the same protocol for operators and experimenters.
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """``test_experiment_server``'s server, with its sessions in two worker processes."""
+    db = tmp_path_factory.mktemp("exp-workers") / "study.sqlite3"
+    srv = LiveServer(test_settings(db=db, experimenter_token=EXP_TOKEN, default_session=None,
+                                   time_scale=10.0, camera=False, workers=2))
+    srv.start()
+    try:
+        yield srv
+    finally:
+        srv.stop()
+
+
+def test_the_front_view_of_a_study_session_has_its_trials_placements(
+        workers: LiveServer) -> None:
+    """The camera view (in the front) shows the victims and hazards the worker's Trial drew,
+    not the arena file's."""
+    from ocu_server.arena import load_arena
+    from ocu_server.experiment.store import Store
+    from ocu_server.tasks.floor_plan import placements_of
+
+    study = dict(_study("placed", limit_s=60.0), baseline=None, arena="usar_office")
+    with _http(workers) as h:
+        assert h.post("/api/experiment/studies", json=study).status_code == 201
+        h.post("/api/experiment/studies/placed/participants", json={"code": "P01"})
+        tid, sid = _start(h, "placed", "P01")
+        session = workers.app.state.manager.sessions[sid]
+        store = Store(workers.settings.db, recover=False)
+        try:
+            stored = store.get_trial(tid).placements
+        finally:
+            store.close()
+        assert stored and stored["victims"] and placements_of(session.arena) == stored
+        assert stored != placements_of(load_arena("usar_office"))  # drawn from the seed
+        assert h.post(f"/api/experiment/trials/{tid}/abort").status_code == 200

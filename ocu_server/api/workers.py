@@ -303,6 +303,7 @@ class WorkerPool:
         except BaseException:
             w.sessions.pop(sid, None)
             raise
+        s.placements = placements
         return s, placements
 
     async def close(self) -> None:
@@ -347,6 +348,7 @@ class RemoteSession:
         self.failed_ticks = 0
         self.last_error: str | None = None
         self._arena: Any = None
+        self.placements: dict[str, Any] | None = None  # a study trial's victims and hazards
         self._pending: set[asyncio.Future[Any]] = set()
         self.fail_listeners: list[Callable[[Any], None]] = []
         self.close_listeners: list[Callable[[Any], None]] = []
@@ -354,11 +356,22 @@ class RemoteSession:
 
     @property
     def arena(self) -> Any:
-        """The arena, loaded in the front on first use (the camera view needs it)."""
+        """The arena, loaded in the front on first use (the camera view needs it); a study
+        trial's with the victims and hazards its Trial drew (``placements``)."""
         if self._arena is None:
-            from ocu_server.arena import load_arena
+            import dataclasses
 
-            self._arena = load_arena(self.arena_name)
+            from ocu_server.arena import load_arena
+            from ocu_server.arena.scenario import Hazard, Victim
+
+            a = load_arena(self.arena_name)
+            if self.placements is not None:
+                p = self.placements
+                sc = a.scenario.model_copy(update={
+                    "victims": [Victim.model_validate(v) for v in p["victims"]],
+                    "hazards": [Hazard.model_validate(h) for h in p["hazards"]]})
+                a = dataclasses.replace(a, scenario=sc)
+            self._arena = a
         return self._arena
 
     # ------------------------------------------------------------------ from the worker
