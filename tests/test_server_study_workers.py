@@ -352,3 +352,45 @@ def test_the_front_view_of_a_study_session_has_its_trials_placements(
         assert stored and stored["victims"] and placements_of(session.arena) == stored
         assert stored != placements_of(load_arena("usar_office"))  # drawn from the seed
         assert h.post(f"/api/experiment/trials/{tid}/abort").status_code == 200
+
+
+def test_the_pipe_bound_congests_and_overflows_once() -> None:
+    """A worker's pipe end whose reader stops: past ``high`` it is congested (senders drop
+    droppable frames, hold rows), past ``hard`` ``on_overflow`` runs once; read again, it
+    drains and every message arrives, in order."""
+    import socket
+
+    from ocu_server.api.worker_engine import Channel
+
+    async def scenario() -> None:
+        a, b = socket.socketpair()
+        got: list[Any] = []
+        overflows: list[int] = []
+        loop = asyncio.get_running_loop()
+        limits = PipeLimits(high=4 << 10, low=1 << 10, hard=256 << 10, hold_s=1.0)
+
+        def channel(sock: socket.socket, on_batch: Any, **kw: Any) -> Any:
+            ch = Channel(on_batch, lambda: None, **kw)
+            return loop.connect_accepted_socket(lambda: ch, sock=sock), ch
+
+        wa, worker = channel(a, lambda batch: None, limits=limits,
+                             on_overflow=overflows.append)
+        fa, front = channel(b, got.extend)
+        await wa
+        await fa
+        front.pause_reading()
+        blob = b"x" * 8192
+        for i in range(200):  # 1.6 MB the front does not read
+            worker.send(("rows", i, blob))
+            await asyncio.sleep(0)
+        assert worker.congested and len(overflows) == 1 and overflows[0] > limits.hard
+        front.resume_reading()
+        for _ in range(500):
+            if len(got) == 200 and not worker.congested:
+                break
+            await asyncio.sleep(0.01)
+        assert [m[1] for m in got] == list(range(200)) and not worker.congested
+        worker.close()
+        front.close()
+
+    run(scenario(), timeout=30.0)
