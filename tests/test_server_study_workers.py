@@ -394,3 +394,70 @@ def test_the_pipe_bound_congests_and_overflows_once() -> None:
         front.close()
 
     run(scenario(), timeout=30.0)
+
+
+def test_an_overflowing_worker_fails_its_sessions_and_says_why() -> None:
+    """``Worker.overflow`` (past ``PipeLimits.hard``): each session fails as one whose ticks
+    fail; the front is told (``failed`` with the reason) through the same pipe."""
+    import socket
+
+    from ocu_server.api.settings import ServerSettings
+    from ocu_server.api.worker_engine import Channel, Worker
+
+    async def scenario() -> None:
+        a, b = socket.socketpair()
+        got: list[Any] = []
+        loop = asyncio.get_running_loop()
+        w = Worker(0, ServerSettings(camera=False, log_level="warning"))
+        w.channel = Channel(w._on_batch, lambda: None, PipeLimits(), w.overflow)
+        front = Channel(got.extend, lambda: None)
+        await loop.connect_accepted_socket(lambda: w.channel, sock=a)
+        await loop.connect_accepted_socket(lambda: front, sock=b)
+        front.send(("create", 1, "s1", "training", "teleop", "none", 0, 0.0))
+        for _ in range(600):
+            if any(m[0] == "rpc" for m in got):
+                break
+            await asyncio.sleep(0.05)
+        assert ("rpc", 1, True, None) in got
+        w.overflow(99 << 20)
+        for _ in range(100):
+            if any(m[0] == "failed" for m in got):
+                break
+            await asyncio.sleep(0.02)
+        (failed,) = [m for m in got if m[0] == "failed"]
+        assert failed[1] == "s1" and "not reading" in failed[2]
+        assert w.sessions["s1"].closed and w.sessions["s1"].failed == failed[2]
+        await w._stop("s1")
+        w.channel.close()
+        front.close()
+
+    run(scenario(), timeout=60.0)
+
+
+def test_an_in_process_study_session_that_fails_leaves_its_trial_incomplete(
+        inproc: LiveServer) -> None:
+    """In-process too: a failing recorder fails the session, the trial is stored
+    ``incomplete`` with the reason and what was recorded stays."""
+    study = dict(_study("failing", limit_s=120.0), baseline=None)
+    with _http(inproc) as h:
+        assert h.post("/api/experiment/studies", json=study).status_code == 201
+        h.post("/api/experiment/studies/failing/participants", json={"code": "P01"})
+        tid, _ = _start(h, "failing", "P01")
+        deadline = time.monotonic() + 30.0
+        while len(_rows(inproc.settings.db, tid)["samples"]) < 20:
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+
+        async def break_recorder() -> None:
+            lt = inproc.app.state.experiment.live[tid]
+
+            def broken(*_a: Any, **_k: Any) -> bool:
+                raise OSError("disk full")
+
+            lt.run.recorder.record = broken
+
+        inproc.call(break_recorder())
+        tr = _wait_status(h, tid)
+    assert tr["status"] == "incomplete" and "disk full" in tr["end_reason"], tr
+    ticks = [r[0] for r in _rows(inproc.settings.db, tid)["samples"]]
+    assert len(ticks) >= 20 and ticks == list(range(1, len(ticks) + 1))
