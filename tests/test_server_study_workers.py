@@ -32,8 +32,8 @@ from test_experiment_server import (
     test_full_study_through_the_server as test_worker_mode_full_study,
 )
 
+from ocu_server.api.pipe import PipeLimits
 from ocu_server.api.protocol import ErrorMessage, StateMessage, TaskPromptMessage
-from ocu_server.api.worker_engine import PipeLimits
 from ocu_server.client import OcuClient
 
 __all__ = ["test_worker_mode_abort_and_retry", "test_worker_mode_full_study"]
@@ -360,7 +360,7 @@ def test_the_pipe_bound_congests_and_overflows_once() -> None:
     drains and every message arrives, in order."""
     import socket
 
-    from ocu_server.api.worker_engine import Channel
+    from ocu_server.api.pipe import Channel
 
     async def scenario() -> None:
         a, b = socket.socketpair()
@@ -401,8 +401,9 @@ def test_an_overflowing_worker_fails_its_sessions_and_says_why() -> None:
     fail; the front is told (``failed`` with the reason) through the same pipe."""
     import socket
 
+    from ocu_server.api.pipe import Channel
     from ocu_server.api.settings import ServerSettings
-    from ocu_server.api.worker_engine import Channel, Worker
+    from ocu_server.api.worker_engine import Worker
 
     async def scenario() -> None:
         a, b = socket.socketpair()

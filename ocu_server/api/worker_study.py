@@ -21,7 +21,7 @@ session that fails sends what its recorder holds first, then ``failed``; the fro
 trial ``incomplete`` with the reason. A worker that dies: the front has every ``rows`` message
 sent before the death and stores the trial ``incomplete`` naming the worker.
 
-Backpressure (``worker_engine.PipeLimits``): while the pipe is congested, flushed rows are held
+Backpressure (``pipe.PipeLimits``): while the pipe is congested, flushed rows are held
 here in order (never dropped) and sent once it drains; held longer than ``hold_s``, the trial
 fails loudly (its rows still go out).
 """
@@ -32,8 +32,9 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING, Any, cast
 
+from ocu_server.api.pipe import Channel, PipeLimits
 from ocu_server.api.protocol import TaskPromptMessage
-from ocu_server.api.worker_engine import Channel, EngineSession, PipeLimits
+from ocu_server.api.worker_engine import EngineSession
 from ocu_server.experiment.recorder import LogRows, TrialRecorder
 from ocu_server.experiment.service import ExperimentService, MarkEvent, Trigger
 from ocu_server.experiment.session import PreparedTrial, TrialPlan, drain_pending

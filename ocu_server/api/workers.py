@@ -34,11 +34,12 @@ from collections.abc import Callable
 from multiprocessing.process import BaseProcess
 from typing import Any, Protocol
 
-from ocu_server.api import worker_engine
+from ocu_server.api import pipe
+from ocu_server.api.pipe import Channel, Msg
 from ocu_server.api.protocol import ClientMessage, ErrorMessage
 from ocu_server.api.session import ClientConn, announce_closed, announce_failed, session_info
 from ocu_server.api.settings import ServerSettings
-from ocu_server.api.worker_engine import Channel, Msg, worker_main
+from ocu_server.api.worker_engine import worker_main
 from ocu_server.geometry import Pose2D
 
 log = logging.getLogger("ocu_server.api")
@@ -127,7 +128,7 @@ class WorkerPool:
         front, back = self._ctx.Pipe(duplex=True)
         proc = self._ctx.Process(target=worker_main, name=f"ocu-worker-{index}",
                                  args=(back, index, self.settings.model_dump_json(),
-                                       worker_engine.PIPE_LIMITS),
+                                       pipe.PIPE_LIMITS),
                                  daemon=True)
         proc.start()
         back.close()
