@@ -178,6 +178,9 @@ def _set_limits(server: LiveServer, limits: PipeLimits) -> None:
     server.call(apply())
 
 
+SNDBUF = 32 << 10  # the worker's socket buffer in these tests (the OS's may be much larger)
+
+
 def _pause_front(server: LiveServer, sid: str, seconds: float) -> None:
     """The front stops reading the worker of ``sid`` for ``seconds`` (it cannot keep up)."""
     async def pause(on: bool) -> None:
@@ -197,7 +200,7 @@ def test_a_front_that_does_not_keep_up_drops_states_never_rows(
     """Pipe bound 32 KiB: while the front reads nothing for 3 s, droppable frames are dropped
     (counted), the buffer stays bounded, the recorder's rows are held and all arrive: the
     stored rows equal the in-process run's (the same study, seed and empty command log)."""
-    _set_limits(workers, PipeLimits(high=32 << 10, low=8 << 10, hold_s=60.0))
+    _set_limits(workers, PipeLimits(high=32 << 10, low=8 << 10, hold_s=60.0, sndbuf=SNDBUF))
     dropped: list[int] = []
 
     def during(server: LiveServer, sid: str) -> None:
@@ -207,7 +210,7 @@ def test_a_front_that_does_not_keep_up_drops_states_never_rows(
         with server.http() as h:
             dropped.append(h.get(f"/api/sessions/{sid}").json()["pipe_dropped_states"])
 
-    study = _study("slowfront", limit_s=24.0)
+    study = dict(_study("slowfront", limit_s=24.0), baseline=None)
     try:
         ids = _run_participant(workers, study, "P01", during=during)
         peaks = [w.pipe_peak for w in workers.app.state.manager.pool.workers]
@@ -231,7 +234,8 @@ def test_rows_held_too_long_fail_the_trial_loudly(workers: LiveServer) -> None:
     with _http(workers) as h:
         assert h.post("/api/experiment/studies", json=study).status_code == 201
         h.post("/api/experiment/studies/heldrows/participants", json={"code": "P01"})
-        _set_limits(workers, PipeLimits(high=32 << 10, low=8 << 10, hold_s=1.0))
+        _set_limits(workers, PipeLimits(high=32 << 10, low=8 << 10, hold_s=1.0,
+                                        sndbuf=SNDBUF))
         try:
             tid, sid = _start(h, "heldrows", "P01")
 

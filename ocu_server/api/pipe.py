@@ -36,6 +36,7 @@ class PipeLimits:
     low: int = 1 << 18  # under this again: send normally (transport's low-water mark)
     hard: int = 64 << 20  # over this: fail every session of the worker
     hold_s: float = 30.0  # wall s a study trial's rows may be held before the trial fails
+    sndbuf: int | None = None  # the socket's send buffer (SO_SNDBUF, bytes); None: the OS's
 
 
 PIPE_LIMITS = PipeLimits()  # what the pool gives new workers ("limits" message: a live one)
@@ -82,13 +83,16 @@ class Channel(asyncio.Protocol):
         assert isinstance(transport, asyncio.Transport)
         self._transport = transport
         if self.limits is not None:
-            transport.set_write_buffer_limits(high=self.limits.high, low=self.limits.low)
+            self.set_limits(self.limits)
 
     def set_limits(self, limits: PipeLimits) -> None:
         self.limits = limits
         self.overflowed = False
         if self._transport is not None:
             self._transport.set_write_buffer_limits(high=limits.high, low=limits.low)
+            sock = self._transport.get_extra_info("socket")
+            if limits.sndbuf is not None and sock is not None:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, limits.sndbuf)
 
     def pause_writing(self) -> None:  # the transport's buffer passed ``limits.high``
         if self.limits is not None:
