@@ -3,12 +3,13 @@
 :class:`~ocu_server.experiment.recorder.TrialRecorder` samples every tick here, as in-process;
 only the database write is the front's (one writer, as with the batch executors).
 
-Why the recorder runs in the worker (and not the front with every tick's state): a tick's
-``TrialState`` carries the laser scan and, on a re-plan, the global path (numpy arrays):
-pickling it every tick for the front costs the front about as much CPU as recording it
-(``benchmarks/bench_study_worker.py``). Here the front gets one ``rows`` message per recorder
-flush (~1 s: ~20 samples, the decimated scans, plans, events) and writes it with
-``Store.append_log``, the same rows the in-process recorder writes (same code, same schedule).
+Why the recorder runs in the worker (and not in the front from every tick's state): a tick's
+``TrialState`` carries the laser scan and the global path (numpy arrays, ~30 kB pickled); the
+front would unpickle that every tick (0.07 ms) and then record it (0.48 ms: scan and plan
+encoding), where the rows of one recorder flush (~1 s: ~20 samples, decimated scans, plans,
+events; ~0.5 kB per tick) cost it 0.02 ms per tick to unpickle and write
+(``benchmarks/bench_study_worker.py headless``). The front writes them with
+``Store.append_log``: the same rows the in-process recorder writes (same code, same schedule).
 
 Order of a trial, the same steps as in-process (``experiment.session.start_built_trial`` and
 ``api.experimenter.start_trial``): ``create_study`` builds the Trial and answers the placements
