@@ -324,7 +324,9 @@ class RemoteSession:
     The interface the WebSocket route, REST and the camera use is :class:`Session`'s
     (``attach``/``detach``/``submit``, ``clients``, ``driver``, ``closed``, ``failed``,
     ``latest``, ``info``, ``detail_view``, ``stop``, listeners); a worker session has no
-    ``trial`` here (studies and the Foxglove view use in-process sessions).
+    ``trial`` here (the Foxglove view uses in-process sessions). A study trial's session
+    (``adopted``) also takes the experimenter's calls (:meth:`study_rpc`) and carries the
+    placements its Trial drew (for the camera's :attr:`arena`).
     """
 
     adopted = False  # True for a study trial's session (not restartable)
