@@ -389,64 +389,78 @@ async def _start_in_worker(st: ExperimentState, manager: SessionManager, plan: T
             tid, seed=plan.seed, config=plan.config.model_dump(mode="json"),
             simulated=req.simulated, placements=placements, force=req.force))
 
-    link = RemoteStudy(st)
+    link = RemoteStudy(st, tid)
     try:
         session = await manager.adopt_plan(plan, begin, link, mode=mode, switcher=switcher,
                                            session_id=f"trial-{tid}")
     except (SessionLimitError, ValueError, LookupError) as exc:
-        if started:  # it was marked running: end it as in-process
+        if started and st.store.get_trial(tid).status == "running":  # end it as in-process
             st.store.finish_trial(tid, "aborted", reason=f"could not start the session: {exc}")
         raise HTTPException(429 if isinstance(exc, SessionLimitError) else 409,
                             str(exc)) from None
     lt = LiveTrial(record=started[0], session=session, study=study)
-    link.lt = lt
     st.live[tid] = lt
     session.close_listeners.append(lambda _s: _on_close(st, lt))
+    link.attach(lt)
     return lt
 
 
 class RemoteStudy:
     """The front's end of a study trial in a worker (``workers.StudyLink``): writes the rows
-    the worker's recorder flushes and ends the trial in the store when the worker says."""
+    the worker's recorder flushes and ends the trial in the store when the worker says. Rows
+    and the end may arrive before :meth:`attach` (the start's answer and the first rows can
+    come in one read): they are written at once, the live trial learns of the end when
+    attached."""
 
-    def __init__(self, st: ExperimentState) -> None:
+    def __init__(self, st: ExperimentState, trial_id: int) -> None:
         self.st = st
+        self.trial_id = trial_id
         self.lt: LiveTrial | None = None
         self.rows_written = 0
+        self._ended: str | None = None  # "completed" / "aborted" / "failed" before attach
 
-    def _live(self) -> LiveTrial:
-        assert self.lt is not None, "rows before the trial started"
-        return self.lt
+    def attach(self, lt: LiveTrial) -> None:
+        self.lt = lt
+        if self._ended is not None:
+            lt.finished = True
+            if self._ended == "completed":
+                self._send_tlx(lt)
 
     def on_rows(self, rows: Any) -> None:
-        lt = self._live()
         try:
-            self.st.store.append_log(lt.trial_id, rows.samples, rows.events, rows.task_items,
+            self.st.store.append_log(self.trial_id, rows.samples, rows.events, rows.task_items,
                                      rows.task_answers, scans=rows.scans, plans=rows.plans)
             self.rows_written += 1
         except Exception as exc:  # a study must not go on silently without its record
-            log.exception("trial %s: its rows could not be written", lt.trial_id)
+            log.exception("trial %s: its rows could not be written", self.trial_id)
             reason = f"recording failed: {type(exc).__name__}: {exc}"
-            assert isinstance(lt.session, RemoteSession)
-            lt.session.fail(reason)
+            if self.lt is not None:
+                assert isinstance(self.lt.session, RemoteSession)
+                self.lt.session.fail(reason)
             self.on_failed(reason)
 
     def on_end(self, status: str, reason: str, sim_time_s: float) -> None:
-        lt = self._live()
-        lt.finished = True
-        st = self.st
-        if status == "completed":
-            st.store.finish_trial(lt.trial_id, "completed", reason=reason,
-                                  sim_time_s=sim_time_s)
-            lt.tlx = tlx_prompt(lt.trial_id, lt.tlx_token, st.service.tlx_form())
-            assert isinstance(lt.session, RemoteSession)
-            lt.session.tell("study_tlx", lt.session.id, lt.tlx)
-        else:
-            st.store.finish_trial(lt.trial_id, "aborted", reason=reason, sim_time_s=sim_time_s)
+        self.st.store.finish_trial(self.trial_id, "completed" if status == "completed"
+                                   else "aborted", reason=reason, sim_time_s=sim_time_s)
+        self._ended = status
+        if self.lt is not None:
+            self.lt.finished = True
+            if status == "completed":
+                self._send_tlx(self.lt)
+
+    def _send_tlx(self, lt: LiveTrial) -> None:
+        lt.tlx = tlx_prompt(lt.trial_id, lt.tlx_token, self.st.service.tlx_form())
+        assert isinstance(lt.session, RemoteSession)
+        lt.session.tell("study_tlx", lt.session.id, lt.tlx)
 
     def on_failed(self, reason: str) -> None:
+        if self._ended is not None:
+            return
+        self._ended = "failed"
         if self.lt is not None:
             _on_failed(self.st, self.lt, reason)
+        else:
+            _mark_incomplete(self.st, self.trial_id, reason)
 
 
 def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
@@ -506,10 +520,14 @@ def _on_failed(st: ExperimentState, lt: LiveTrial, reason: str) -> None:
             lt.run.recorder.close_rows()
         except Exception:
             log.exception("trial %s: its last rows could not be written", lt.trial_id)
+    _mark_incomplete(st, lt.trial_id, reason)
+
+
+def _mark_incomplete(st: ExperimentState, trial_id: int, reason: str) -> None:
     try:
-        st.store.recover_trial(lt.trial_id, reason=f"interrupted: session failed: {reason}")
+        st.store.recover_trial(trial_id, reason=f"interrupted: session failed: {reason}")
     except Exception:
-        log.exception("trial %s: could not be marked incomplete", lt.trial_id)
+        log.exception("trial %s: could not be marked incomplete", trial_id)
 
 
 # -------------------------------------------------------------------------- live trials
