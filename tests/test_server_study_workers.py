@@ -466,3 +466,39 @@ def test_an_in_process_study_session_that_fails_leaves_its_trial_incomplete(
     assert tr["status"] == "incomplete" and "disk full" in tr["end_reason"], tr
     ticks = [r[0] for r in _rows(inproc.settings.db, tid)["samples"]]
     assert len(ticks) >= 20 and ticks == list(range(1, len(ticks) + 1))
+
+
+def test_a_server_shut_down_mid_trial_aborts_the_worker_trial_with_its_rows(
+        tmp_path: Path) -> None:
+    """Shutdown (as Ctrl-C) with a study trial running on a worker: the worker ends the
+    recording (its last rows, the ``trial_end`` mark) and the front stores the trial
+    ``aborted`` ("the live session was closed"), as in-process, before the database closes."""
+    srv = LiveServer(test_settings(db=tmp_path / "s.sqlite3", experimenter_token=TOKEN,
+                                   default_session=None, time_scale=4.0, camera=False,
+                                   workers=1))
+    srv.start()
+    try:
+        study = dict(_study("shutdown", limit_s=120.0), baseline=None)
+        with _http(srv) as h:
+            assert h.post("/api/experiment/studies", json=study).status_code == 201
+            h.post("/api/experiment/studies/shutdown/participants", json={"code": "P01"})
+            tid, _ = _start(h, "shutdown", "P01")
+            deadline = time.monotonic() + 30.0
+            while len(_rows(srv.settings.db, tid)["samples"]) < 20:
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+    finally:
+        srv.stop()
+    from ocu_server.experiment.store import Store
+
+    store = Store(srv.settings.db, recover=False)
+    try:
+        tr = store.get_trial(tid)
+        assert tr.status == "aborted" and tr.end_reason == "the live session was closed", tr
+        log = store.load_log(tid)
+        assert [e.get("label") for e in log.events if e["type"] == "mark"] == \
+            ["trial_start", "trial_end"]
+        t = log.samples["t"]
+        assert tr.sim_time_s is not None and t[-1] == pytest.approx(tr.sim_time_s)
+    finally:
+        store.close()
