@@ -16,7 +16,7 @@ one client (autonomy, route goals) at real time; CPU (utime + stime, /proc) of t
 its worker processes per tick of the trial over ``--duration`` s. ``--ab OTHER`` alternates
 runs of this checkout and OTHER (A B A B) and prints medians.
 
-    python benchmarks/bench_study_worker.py headless
+    python benchmarks/bench_study_worker.py [headless]
     python benchmarks/bench_study_worker.py server --workers 1 --ab /path/to/main --pairs 2
 """
 
@@ -200,7 +200,7 @@ def server_run(tree: Path, workers: int, duration: float, warmup: float) -> dict
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub = ap.add_subparsers(dest="cmd")  # none (``./dev bench``): headless
     hp = sub.add_parser("headless")
     hp.add_argument("--ticks", type=int, default=4000)
     sp = sub.add_parser("server")
@@ -210,8 +210,8 @@ def main() -> int:
     sp.add_argument("--ab", type=Path, default=None, help="another checkout (e.g. main)")
     sp.add_argument("--pairs", type=int, default=2)
     args = ap.parse_args()
-    if args.cmd == "headless":
-        headless(args.ticks)
+    if args.cmd in (None, "headless"):
+        headless(getattr(args, "ticks", 4000))
         return 0
     trees = [ROOT] if args.ab is None else [ROOT, args.ab.resolve()]
     res: dict[Path, list[dict[str, float]]] = {t: [] for t in trees}
