@@ -13,8 +13,8 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
-from skimage.measure import approximate_polygon
 
+from ocu_server.api import polyline
 from ocu_server.api.protocol import (
     AlertMessage,
     ArenaMsg,
@@ -103,12 +103,13 @@ def scan_msg(scan: ScanSnapshot, beams: int) -> ScanMsg:
 
 
 def path_msg(path: npt.NDArray[np.float64] | None, version: int) -> PathMsg:
-    """The plan simplified (Douglas-Peucker, 1 cm) and rounded to mm."""
+    """The plan simplified (Douglas-Peucker, 1 cm: :mod:`ocu_server.api.polyline`, exactly
+    scikit-image's ``approximate_polygon``) and rounded to mm."""
     if path is None or len(path) == 0:
         return PathMsg(version=version, points=[])
     pts = np.asarray(path, dtype=np.float64)[:, :2]
     if len(pts) > 2:
-        pts = np.asarray(approximate_polygon(pts, tolerance=PATH_TOLERANCE_M))  # type: ignore[no-untyped-call]
+        pts = polyline.simplify(pts, PATH_TOLERANCE_M)
     rounded: list[tuple[float, float]] = [(float(x), float(y)) for x, y in np.round(pts, 3)]
     return PathMsg(version=version, points=rounded)
 
@@ -220,7 +221,10 @@ def arena_message(arena: Any) -> ArenaMsg:
     """The hello's arena: static map PNG (base64), waypoints, route, regions.
 
     Unmapped obstacles, victims and hazards are truth the operator must find: not sent.
+    Sessions build it once, in a thread: the compiled path kernel is loaded here too, so the
+    first ``path`` frame never compiles on the event loop.
     """
+    polyline.warm_up()
     m = arena.static_map
     sc = arena.scenario
     waypoints_raw = getattr(sc, "waypoints", {}) or {}
