@@ -254,6 +254,10 @@ async def bench(url: str, mode: str, sessions: int, clients: int, duration: floa
         for k, v in st.goal_ends.items():
             ends[k] = ends.get(k, 0) + v
     server_cpu = 100.0 * (cpu1 - cpu0) / wall if pids else float("nan")
+    # Ticks the sessions ran while measured (the drivers' state seq spans): CPU per session tick
+    # is the figure that does not depend on how much of the machine the server got.
+    ticks = sum((st.last_seq - st.first_seq + 1) for _, st, drv in conns
+                if drv and st.first_seq is not None and st.last_seq is not None)
     out = {
         "sessions": sessions, "frames_pct": 100.0 * got / max(expected, 1),
         "lat_p50": float(np.percentile(lat, 50)), "lat_p99": float(np.percentile(lat, 99)),
@@ -261,6 +265,7 @@ async def bench(url: str, mode: str, sessions: int, clients: int, duration: floa
         "cmd_p50": float(np.percentile(cmd, 50)) if cmd.size else float("nan"),
         "cmd_p99": float(np.percentile(cmd, 99)) if cmd.size else float("nan"),
         "server_cpu": server_cpu, "cpu_per_session": server_cpu / sessions,
+        "cpu_ms_per_tick": 1e3 * (cpu1 - cpu0) / max(ticks, 1) if pids else float("nan"),
         "processes": len(pids), "load1": os.getloadavg()[0],
         "busy": 100.0 * (busy1 - busy0) / max(total1 - total0, 1),
     }
@@ -286,19 +291,23 @@ async def bench(url: str, mode: str, sessions: int, clients: int, duration: floa
         parts = [f"{'front' if p == server_pid else 'worker'} {p}: "
                  f"{100.0 * (per1[p] - per0[p]) / wall:.1f} %" for p in sorted(pids)]
         print(f"  by process            {', '.join(parts)}")
+        parts = [f"{'front' if p == server_pid else 'worker'} {p}: "
+                 f"{1e3 * (per1[p] - per0[p]) / max(ticks, 1):.3f}" for p in sorted(pids)]
+        print(f"server CPU per tick     {out['cpu_ms_per_tick']:.3f} ms per session tick "
+              f"({ticks} ticks run); by process (ms): {', '.join(parts)}")
     print(f"client CPU              {100.0 * (me1 - me0) / wall:.1f} % of one core")
     print(f"machine                 {os.cpu_count()} CPUs {out['busy']:.0f} % busy while "
           f"measured, load average {out['load1']:.2f} (other processes included)", flush=True)
     return out
 
 
-def _start_server(workers: int) -> tuple[subprocess.Popen[bytes], str]:
+def _start_server(workers: int, checkout: Path = ROOT) -> tuple[subprocess.Popen[bytes], str]:
     port = _free_port()
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p))
+        p for p in (str(checkout), os.environ.get("PYTHONPATH", "")) if p))
     proc = subprocess.Popen([sys.executable, "-m", "ocu_server.api.serve", "--port",
                              str(port), "--log-level", "warning", "--workers", str(workers)],
-                            cwd=ROOT, env=env)
+                            cwd=checkout, env=env)
     url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 120.0
     while True:
@@ -324,6 +333,8 @@ def main() -> int:
     ap.add_argument("--warmup", type=float, default=3.0, help="seconds before measuring")
     ap.add_argument("--arena", default="sim_maze")
     ap.add_argument("--url", default=None, help="use a running server instead of starting one")
+    ap.add_argument("--checkout", type=Path, default=ROOT,
+                    help="serve this checkout's code (paired A/B runs against another branch)")
     ap.add_argument("--stagger", type=float, default=0.0,
                     help="autonomy: session i sends its first goal after i * STAGGER / N s "
                          "(0: all robots set off at once, in lockstep along the same route)")
@@ -331,9 +342,8 @@ def main() -> int:
     rows: list[tuple[str, dict[str, Any]]] = []
     for workers in [w.strip() for w in args.workers.split(",")]:
         for n in [int(x) for x in args.sessions.split(",")]:
-            proc, url = (None, args.url) if args.url else _start_server(int(workers)
-                                                                       if workers != "auto"
-                                                                       else os.cpu_count() or 1)
+            proc, url = (None, args.url) if args.url else _start_server(
+                int(workers) if workers != "auto" else os.cpu_count() or 1, args.checkout)
             try:
                 rows.append((workers, asyncio.run(bench(
                     url, args.mode, n, args.clients, args.duration, args.warmup,
@@ -345,11 +355,12 @@ def main() -> int:
     print(f"\n{args.mode}, {args.clients} client(s)/session, {args.duration:g} s measured"
           + (f", starts staggered over {args.stagger:g} s" if args.stagger else ""))
     print("workers sessions  frames%  lat p50  lat p99  lat max  cmd p50  cmd p99  "
-          "CPU%/session  server CPU%  load1")
+          "CPU%/session  server CPU%  CPU ms/tick  load1")
     for w, r in rows:
         print(f"{w:>7} {r['sessions']:>8} {r['frames_pct']:8.2f} {r['lat_p50']:8.2f} "
               f"{r['lat_p99']:8.2f} {r['lat_max']:8.1f} {r['cmd_p50']:8.1f} {r['cmd_p99']:8.1f} "
-              f"{r['cpu_per_session']:13.2f} {r['server_cpu']:12.1f} {r['load1']:6.2f}")
+              f"{r['cpu_per_session']:13.2f} {r['server_cpu']:12.1f} "
+              f"{r['cpu_ms_per_tick']:12.3f} {r['load1']:6.2f}")
     return 0
 
 

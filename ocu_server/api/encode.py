@@ -13,6 +13,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
+import pydantic_core
 
 from ocu_server.api import polyline
 from ocu_server.api.protocol import (
@@ -145,6 +146,47 @@ def state_message(s: TrialState, scan: ScanMsg | None, path: PathMsg | None,
         operator_state=switcher_json(s.operator_state), intent=switcher_json(s.intent),
         negotiation=switcher_json(s.negotiation),
     )
+
+
+def _pose_fields(p: Pose2D) -> dict[str, float]:
+    return {"x": round(finite(float(p.x)), 4), "y": round(finite(float(p.y)), 4),
+            "theta": round(finite(float(p.theta)), 4)}
+
+
+def _twist_fields(c: Twist2D) -> dict[str, float]:
+    return {"v": round(finite(float(c.v)), 4), "w": round(finite(float(c.w)), 4)}
+
+
+def state_frame(s: TrialState, scan: ScanMsg | None, path: PathMsg | None, ack: int | None,
+                switcher: dict[str, Any] | bool | None = True) -> str:
+    """The ``state`` frame's JSON text: byte for byte
+    ``state_message(s, scan, path, ack, switcher).model_dump_json(exclude=...)`` with ``scan``
+    / ``path`` left out when None, built from plain values by pydantic-core's serializer
+    without the ~14 sub-models (``model_construct`` ~3 us each; ~90 -> ~25 us a frame).
+    ``tests/test_server_protocol.py`` checks the equality on real trials."""
+    sw = switcher_json(s.switcher) if switcher is True else switcher
+    d: dict[str, Any] = {
+        "type": "state", "seq": int(s.tick), "t": round(float(s.t), 4),
+        "pose": _pose_fields(s.pose), "pose_estimate": _pose_fields(s.pose_estimate),
+        "velocity": _twist_fields(s.velocity), "cmd": _twist_fields(s.cmd),
+        "expert_cmd": _twist_fields(s.expert_cmd) if s.expert_cmd is not None else None,
+        "loa": _text(s.loa), "mode": _text(s.mode),
+        "goal": _pose_fields(s.goal) if s.goal is not None else None,
+        "goal_status": _text(s.goal_status)}
+    if scan is not None:
+        d["scan"] = scan.model_dump()
+    if path is not None:
+        d["path"] = path.model_dump()
+    d.update(
+        error=round(finite(float(s.error)), 5), error_ema=round(finite(float(s.error_ema)), 5),
+        switcher=sw if isinstance(sw, dict) else None,
+        collisions=int(s.collisions), in_contact=bool(s.in_contact),
+        active_regions=list(s.active_regions), noise_active=bool(s.noise_active),
+        comms={k: float(v) for k, v in s.comms.items()} if s.comms is not None else None,
+        route_index=int(s.route_index), completed=bool(s.completed), ack=ack,
+        operator_state=switcher_json(s.operator_state), intent=switcher_json(s.intent),
+        negotiation=switcher_json(s.negotiation))
+    return pydantic_core.to_json(d).decode()
 
 
 def _pose_from(d: Any) -> PoseMsg | None:

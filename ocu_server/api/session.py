@@ -30,6 +30,7 @@ from ocu_server.api.encode import (
     jsonable,
     path_msg,
     scan_msg,
+    state_frame,
     state_message,
     switcher_json,
 )
@@ -229,7 +230,9 @@ class Session:
         self._scan: ScanMsg | None = None
         self._path: PathMsg | None = None
         self.latest: TrialState | None = None
-        self._latest_msg: StateMessage | None = None
+        # What the latest state frame was built from; its model (hello, REST detail) is built
+        # from it only when asked for (:meth:`_latest_msg`), not on every tick.
+        self._latest_args: tuple[TrialState, int | None, dict[str, Any] | None] | None = None
         self._switcher_raw: dict[str, Any] | None = None
         self._switcher_json: dict[str, Any] | None = None
         self._rng = np.random.default_rng(np.random.SeedSequence([seed, 0x0C0]))
@@ -364,10 +367,9 @@ class Session:
         if not same:
             self._switcher_raw = raw_sw
             self._switcher_json = switcher_json(raw_sw)
-        msg = state_message(state, scan, path, self._ack, self._switcher_json)
-        self._latest_msg = msg
-        exclude = {k for k, v in (("scan", scan), ("path", path)) if v is None}
-        frames: list[tuple[str, bool]] = [(msg.model_dump_json(exclude=exclude), True)]
+        self._latest_args = (state, self._ack, self._switcher_json)
+        frames: list[tuple[str, bool]] = [
+            (state_frame(state, scan, path, self._ack, self._switcher_json), True)]
         for ev in events:
             try:
                 if ev.type in REFUSALS:
@@ -489,10 +491,15 @@ class Session:
         """The arena as sent in ``hello`` (encoded once)."""
         return self._arena_msg
 
+    def _latest_msg(self, scan: ScanMsg | None, path: PathMsg | None) -> StateMessage | None:
+        """The latest state as a model, with ``scan`` and ``path`` (None before the first tick)."""
+        if self._latest_args is None:
+            return None
+        state, ack, sw = self._latest_args
+        return state_message(state, scan, path, ack, sw)
+
     def hello(self, c: ClientConn) -> HelloMessage:
-        state = None
-        if self._latest_msg is not None:
-            state = self._latest_msg.model_copy(update={"scan": self._scan, "path": self._path})
+        state = self._latest_msg(self._scan, self._path)
         return HelloMessage(server=SERVER_NAME, session=self.id, role=c.role, client_id=c.id,
                             mode=self.mode, switcher=self.switcher,
                             sim_rate_hz=1.0 / self.dt, arena=self._arena_msg,
@@ -595,8 +602,7 @@ class Session:
 
     def detail(self) -> dict[str, Any]:
         out = self.info()
-        if self._latest_msg is not None:
-            full = self._latest_msg.model_copy(update={"scan": None, "path": self._path})
+        if (full := self._latest_msg(None, self._path)) is not None:
             out["state"] = full.model_dump(mode="json", exclude={"scan"})
         else:
             out["state"] = None
