@@ -31,11 +31,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import os
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,7 +48,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ocu_server.api.protocol import GoalStatusMessage, StateMessage  # noqa: E402
+from websockets.exceptions import ConnectionClosed  # noqa: E402
+
 from ocu_server.client import OcuClient  # noqa: E402
 
 
@@ -80,47 +83,81 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-async def _drive(c: OcuClient, stats: ClientStats, measuring: asyncio.Event,
-                 stop: asyncio.Event) -> None:
-    sent: dict[int, float] = {}
-    pending_seq = 0
+class LeanClient(OcuClient):
+    """The load generator's client: :class:`OcuClient` (``connect``, ``hello``, ``teleop``,
+    ``goal``, ``loa``) whose reader hands each frame, ``json.loads``-ed, straight to
+    ``handler`` (no pydantic models, no queue, no task hop per frame). A real OCU parses its
+    frames in a browser on another machine; this process shares the server's 2 cores, so it
+    does as little as it can per frame (it still checks every state's ``seq`` and ``ack``)."""
+
+    handler: Callable[[dict[str, Any]], None] | None = None
+
+    async def _read(self) -> None:
+        try:
+            async for raw in self._ws:
+                if self.handler is not None:
+                    self.handler(json.loads(raw))
+        except ConnectionClosed:
+            pass
+        finally:
+            self.close_code = self._ws.close_code
+            self._queue.put_nowait(None)
+
+
+def _counter(stats: ClientStats, measuring: asyncio.Event, sent: dict[int, float] | None = None,
+             on_other: Callable[[dict[str, Any]], None] | None = None
+             ) -> Callable[[dict[str, Any]], None]:
+    """A frame handler: counts state frames (``seq`` span) and command -> state latencies
+    (a teleop's ``seq`` reached by a state's ``ack``) while measuring."""
     loop = asyncio.get_running_loop()
 
-    async def sender() -> None:
-        nonlocal pending_seq
-        await c.loa("teleoperation")
-        k = 0
-        while not stop.is_set():
-            w = 0.3 if (k // 20) % 2 == 0 else -0.3
-            seq = await c.teleop(0.0, w)
-            if measuring.is_set():
-                sent[seq] = loop.time()
-            k += 1
-            await asyncio.sleep(0.1)
+    def handle(m: dict[str, Any]) -> None:
+        if m.get("type") != "state":
+            if on_other is not None:
+                on_other(m)
+            return
+        if not measuring.is_set():
+            return
+        now = loop.time()
+        stats.frames += 1
+        seq = int(m["seq"])
+        if stats.first_seq is None:
+            stats.first_seq = seq
+        stats.last_seq = seq
+        ack = m.get("ack")
+        if sent and ack is not None:
+            for q in [q for q in sent if q <= ack]:
+                stats.latencies.append(now - sent.pop(q))
 
-    task = asyncio.create_task(sender())
-    try:
-        await _count(c, stats, measuring, stop, sent)
-    finally:
-        task.cancel()
+    return handle
 
 
-async def _autonomy(c: OcuClient, stats: ClientStats, measuring: asyncio.Event,
+async def _drive(c: LeanClient, stats: ClientStats, measuring: asyncio.Event,
+                 stop: asyncio.Event) -> None:
+    """Teleoperation: rotate in place (0.3 rad/s, turning every 2 s), a teleop at 10 Hz."""
+    sent: dict[int, float] = {}
+    loop = asyncio.get_running_loop()
+    c.handler = _counter(stats, measuring, sent)
+    await c.loa("teleoperation")
+    k = 0
+    while not stop.is_set() and not c.closed:
+        w = 0.3 if (k // 20) % 2 == 0 else -0.3
+        seq = await c.teleop(0.0, w)
+        if measuring.is_set():
+            sent[seq] = loop.time()
+        k += 1
+        await asyncio.sleep(0.1)
+
+
+async def _autonomy(c: LeanClient, stats: ClientStats, measuring: asyncio.Event,
                     stop: asyncio.Event, route: list[tuple[float, float, float]],
                     delay_s: float = 0.0) -> None:
     """Goals along the route (the next when one ends; the first after ``delay_s`` s) and a
     zero teleop at 10 Hz (acked)."""
     sent: dict[int, float] = {}
     loop = asyncio.get_running_loop()
-
-    async def sender() -> None:
-        while not stop.is_set():
-            seq = await c.teleop(0.0, 0.0)
-            if measuring.is_set():
-                sent[seq] = loop.time()
-            await asyncio.sleep(0.1)
-
     nxt = 1 % len(route)
+    pending: set[asyncio.Task[None]] = set()
 
     async def next_goal() -> None:
         nonlocal nxt
@@ -128,47 +165,33 @@ async def _autonomy(c: OcuClient, stats: ClientStats, measuring: asyncio.Event,
         stats.goals += 1
         nxt = (nxt + 1) % len(route)
 
-    task = asyncio.create_task(sender())
-    await asyncio.sleep(delay_s)
-    await next_goal()
+    def on_other(m: dict[str, Any]) -> None:
+        status = m.get("status")
+        if m.get("type") == "goal_status" and status in ("succeeded", "aborted"):
+            stats.goal_ends[status] = stats.goal_ends.get(status, 0) + 1
+            task = asyncio.create_task(next_goal())
+            pending.add(task)
+            task.add_done_callback(pending.discard)
 
-    def on_other(m: Any) -> None:
-        if isinstance(m, GoalStatusMessage) and m.status in ("succeeded", "aborted"):
-            stats.goal_ends[m.status] = stats.goal_ends.get(m.status, 0) + 1
-            pending.append(asyncio.create_task(next_goal()))
+    c.handler = _counter(stats, measuring, sent, on_other)
+    start = loop.time() + delay_s
+    started = False
+    while not stop.is_set() and not c.closed:
+        if not started and loop.time() >= start:
+            started = True
+            await next_goal()
+        seq = await c.teleop(0.0, 0.0)
+        if measuring.is_set():
+            sent[seq] = loop.time()
+        await asyncio.sleep(0.1)
 
-    pending: list[asyncio.Task[None]] = []
-    try:
-        await _count(c, stats, measuring, stop, sent, on_other)
-    finally:
-        task.cancel()
 
-
-async def _count(c: OcuClient, stats: ClientStats, measuring: asyncio.Event,
-                 stop: asyncio.Event, sent: dict[int, float] | None = None,
-                 on_other: Any = None) -> None:
-    loop = asyncio.get_running_loop()
-    while not stop.is_set():
-        try:
-            s = await c.next_message(1.0)
-        except TimeoutError:
-            continue
-        except Exception:
-            return
-        if not isinstance(s, StateMessage):
-            if on_other is not None:
-                on_other(s)
-            continue
-        if not measuring.is_set():
-            continue
-        now = loop.time()
-        stats.frames += 1
-        if stats.first_seq is None:
-            stats.first_seq = s.seq
-        stats.last_seq = s.seq
-        if sent and s.ack is not None:
-            for seq in [q for q in sent if q <= s.ack]:
-                stats.latencies.append(now - sent.pop(seq))
+async def _observe(c: LeanClient, stats: ClientStats, measuring: asyncio.Event,
+                   stop: asyncio.Event) -> None:
+    """An observer: counts frames only."""
+    c.handler = _counter(stats, measuring)
+    while not stop.is_set() and not c.closed:
+        await asyncio.sleep(0.1)
 
 
 def _route(arena: str) -> list[tuple[float, float, float]]:
@@ -197,21 +220,22 @@ async def bench(url: str, mode: str, sessions: int, clients: int, duration: floa
             w = (await h.get(f"/api/sessions/{sid}")).json().get("worker")
             if w and w.get("pid"):
                 pids.add(int(w["pid"]))
-        conns: list[tuple[OcuClient, ClientStats, bool]] = []
+        conns: list[tuple[LeanClient, ClientStats, bool]] = []
         for sid in ids:
             for j in range(clients):
-                c = await OcuClient.connect(url, sid, role=None if j == 0 else "observer")
+                c = await LeanClient.connect(url, sid, role=None if j == 0 else "observer")
+                assert isinstance(c, LeanClient)
                 conns.append((c, ClientStats(), j == 0))
         measuring, stop = asyncio.Event(), asyncio.Event()
 
         starts = iter([i * stagger / max(1, sessions) for i in range(sessions)])
 
-        def driver(c: OcuClient, st: ClientStats) -> Any:
+        def driver(c: LeanClient, st: ClientStats) -> Any:
             if mode == "autonomy":
                 return _autonomy(c, st, measuring, stop, route, next(starts))
             return _drive(c, st, measuring, stop)
 
-        tasks = [asyncio.create_task(driver(c, st) if drv else _count(c, st, measuring, stop))
+        tasks = [asyncio.create_task(driver(c, st) if drv else _observe(c, st, measuring, stop))
                  for c, st, drv in conns]
         await asyncio.sleep(warmup + stagger)
         per0 = {p: _cpu_seconds(p) for p in pids}
