@@ -162,8 +162,8 @@ def state_frame(s: TrialState, scan: ScanMsg | None, path: PathMsg | None, ack: 
     """The ``state`` frame's JSON text: byte for byte
     ``state_message(s, scan, path, ack, switcher).model_dump_json(exclude=...)`` with ``scan``
     / ``path`` left out when None, built from plain values by pydantic-core's serializer
-    without the ~14 sub-models (``model_construct`` ~3 us each; ~90 -> ~25 us a frame).
-    ``tests/test_server_protocol.py`` checks the equality on real trials."""
+    without the ~14 sub-models (``model_construct`` ~3 us each; ~84 -> ~36 us a frame).
+    ``tests/test_server_encode.py`` checks the equality on real trials."""
     sw = switcher_json(s.switcher) if switcher is True else switcher
     d: dict[str, Any] = {
         "type": "state", "seq": int(s.tick), "t": round(float(s.t), 4),

@@ -7,12 +7,14 @@
 segment, else the distance to the nearer end), the same operation order, and the same choice
 of the split point (the first maximum, NaN counted as the maximum like ``np.argmax``). Float64
 ``sin`` / ``cos`` / ``arctan2`` are libm's in numba, which is what numpy computes on this
-platform (0 differences in 2e5 arguments, measured; ``tests/test_server_protocol.py`` compares
+platform (0 differences in 2e5 arguments, measured; ``tests/test_server_encode.py`` compares
 both on real plans and random chains).
 
-Why: scikit-image runs one numpy expression batch per segment in Python, ~14 ms for one of
-sim_maze's plans; a live session re-encodes its plan ~2x a second, so every worker's event loop
-stalled for ~14 ms at a time (the other sessions' ticks waited behind it). Compiled: ~20 us.
+Why: scikit-image runs one batch of numpy calls per segment in Python: 9-14 ms of CPU for one
+of sim_maze's plans (~900 points, mean; the 1,313-point plan to waypoint B: 29 ms against
+0.16 ms compiled, on a loaded machine). A live session re-encodes its plan ~2x a second, so a
+worker's event loop stalled for 10-20 ms at a time and the other sessions' ticks waited behind
+it (benchmarks/README.md, "The worker's time outside Trial.step").
 
 Units are the caller's (the session passes map-frame metres, ``tolerance`` in m).
 
