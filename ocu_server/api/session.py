@@ -136,7 +136,10 @@ class ClientConn:
             while True:
                 while self._outbox:
                     text, droppable = self._outbox.popleft()
-                    await asyncio.wait_for(send_text(text), SEND_TIMEOUT_S)
+                    # asyncio.timeout, not wait_for: no task per frame (wait_for's runs a loop
+                    # iteration later), the same TimeoutError
+                    async with asyncio.timeout(SEND_TIMEOUT_S):
+                        await send_text(text)
                     if droppable:
                         self.sent_states += 1
                 if self._close is not None:
