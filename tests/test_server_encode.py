@@ -22,11 +22,11 @@ from ocu_server.api.encode import (
     state_message,
     switcher_json,
 )
-from ocu_server.api.polyline import simplify
 from ocu_server.api.session import REFUSALS, ClientConn, Session
 from ocu_server.api.settings import ServerSettings
 from ocu_server.arena import load_arena
 from ocu_server.geometry import Pose2D, Twist2D
+from ocu_server.polyline import simplify
 from ocu_server.trial import Trial, TrialConfig
 from ocu_server.trial.runner import make_operator
 from ocu_server.trial.types import Event, TrialState

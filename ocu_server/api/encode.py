@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 import pydantic_core
 
-from ocu_server.api import polyline
+from ocu_server import polyline
 from ocu_server.api.protocol import (
     AlertMessage,
     ArenaMsg,
@@ -104,7 +104,7 @@ def scan_msg(scan: ScanSnapshot, beams: int) -> ScanMsg:
 
 
 def path_msg(path: npt.NDArray[np.float64] | None, version: int) -> PathMsg:
-    """The plan simplified (Douglas-Peucker, 1 cm: :mod:`ocu_server.api.polyline`, exactly
+    """The plan simplified (Douglas-Peucker, 1 cm: :mod:`ocu_server.polyline`, exactly
     scikit-image's ``approximate_polygon``) and rounded to mm."""
     if path is None or len(path) == 0:
         return PathMsg(version=version, points=[])

@@ -74,9 +74,9 @@ def encode_plan(path: npt.ArrayLike, tolerance: float = 0.0) -> bytes:
         return b""
     p = p.reshape(len(p), -1)[:, :2]
     if tolerance > 0.0 and len(p) > 2:
-        from skimage.measure import approximate_polygon
+        from ocu_server.polyline import simplify  # exactly skimage's approximate_polygon
 
-        p = np.asarray(approximate_polygon(p, tolerance))  # type: ignore[no-untyped-call]
+        p = simplify(np.ascontiguousarray(p), tolerance)
     return np.ascontiguousarray(p, dtype="<f4").tobytes()
 
 

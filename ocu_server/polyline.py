@@ -16,7 +16,9 @@ of sim_maze's plans (~900 points, mean; the 1,313-point plan to waypoint B: 29 m
 worker's event loop stalled for 10-20 ms at a time and the other sessions' ticks waited behind
 it (benchmarks/README.md, "The worker's time outside Trial.step").
 
-Units are the caller's (the session passes map-frame metres, ``tolerance`` in m).
+Units are the caller's (map-frame metres, ``tolerance`` in m). Used by the live session's
+``path`` frames and by the recorder's stored plans (``experiment/scans.encode_plan``, which
+called scikit-image before: the same output).
 
 Example::
 
