@@ -361,3 +361,135 @@ def test_densify_equals_numpy_interp() -> None:
         qx, qy = kernels.densify(s, px, py, step)
         assert np.array_equal(qx, np.interp(q, s, px))
         assert np.array_equal(qy, np.interp(q, s, py))
+
+
+def _same_debug(a: object, b: object) -> None:
+    for f in dataclasses.fields(a):  # type: ignore[arg-type]
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            assert x is not None and y is not None and np.array_equal(x, y), f.name
+        else:
+            assert x == y, f.name
+
+
+_STATE = ("xy_latched", "rotating_to_goal", "escaping", "escape_pose", "prev_xy",
+          "rotating_left", "rotating_right", "stuck_left", "stuck_right")
+
+
+@pytest.mark.parametrize("local", [False, True])
+def test_fused_dwa_plan_equals_reference(local: bool) -> None:
+    """``DwaPlanner.compute`` with the fused kernel (``kernels.dwa_plan`` on a window of the
+    padded static map or on the local costmap) equals the reference Python code
+    (``_plan_reference``: ``costmap.window`` copies, ``local_path``, ``_path_cells``,
+    ``_evaluate``, numpy's rotation rule) in everything it returns and in the planner's
+    state, along random drives (escape, anti-oscillation flags, the path partly outside the
+    window, near the map's edge and off it)."""
+    cm = _maze()
+    world = box_map(5.0, 4.0, [(1.5, 0.0, 1.6, 2.6), (3.0, 1.4, 3.1, 4.0), (2.2, 1.0, 2.5, 1.3),
+                               (0.9, 3.0, 1.0, 3.1)])
+    big = StaticCostmap.from_map(box_map(9.0, 7.0, [(1.5, 0.0, 1.6, 2.6), (3.0, 1.4, 3.1, 4.0),
+                                                    (5.0, 3.0, 5.2, 7.0)]))
+    rng = np.random.default_rng(21)
+    fused, ref = DwaPlanner(), DwaPlanner()
+    ref.fused = False
+    lc = LocalCostmap(CostmapConfig(), cm)
+    states: dict[str, int] = {}
+    n_moves = 0
+    for episode in range(30):
+        fused.reset()
+        ref.reset()
+        src_map = big if episode % 2 else cm
+        pose = Pose2D(float(rng.uniform(-0.5, src_map.width * 0.025 + 0.5)),
+                      float(rng.uniform(-0.5, src_map.height * 0.025 + 0.5)),
+                      float(rng.uniform(-math.pi, math.pi)))
+        k = int(rng.integers(2, 300))
+        gx, gy = rng.uniform(0.3, 4.7), rng.uniform(0.3, 3.7)
+        dx = 2.6 if episode % 5 == 0 else 0.3  # sometimes the path starts outside the window
+        path = np.ascontiguousarray(np.column_stack([np.linspace(pose.x + dx, gx + dx, k),
+                                                     np.linspace(pose.y - 0.2, gy, k)]))
+        v, w = float(rng.uniform(0.0, 0.4)), float(rng.uniform(-0.8, 0.8))
+        for _ in range(12):
+            if local and episode % 2 == 0:
+                src = lc.update(pose, raycast(world, pose), LASER_ANGLES, MOUNT)
+            else:
+                src = src_map
+            a = fused.compute(pose, v, w, path, src, 0.3)
+            b = ref.compute(pose, v, w, path, src, 0.3)
+            assert a[0] == b[0] and a[1] == b[1]
+            _same_debug(a[2], b[2])
+            for name in _STATE:
+                assert getattr(fused, name) == getattr(ref, name), name
+            states[a[2].state] = states.get(a[2].state, 0) + 1
+            cmd = a[0]
+            if a[2].state == "moving":
+                n_moves += 1
+            pose = Pose2D(pose.x + 0.1 * cmd.v * math.cos(pose.theta),
+                          pose.y + 0.1 * cmd.v * math.sin(pose.theta),
+                          pose.theta + 0.1 * cmd.w + float(rng.normal(0.0, 0.05)))
+            v, w = cmd.v, cmd.w
+    assert n_moves > 100 and states.get("no_path", 0) > 0, states
+
+
+def test_window_source_equals_window() -> None:
+    """A window of the padded static map holds exactly the window's copy, inside the map,
+    across its edges and off it (then the copy itself)."""
+    cm = _maze()
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        x, y = float(rng.uniform(-3.0, 8.0)), float(rng.uniform(-3.0, 7.0))
+        size = float(rng.choice([1.0, 2.0, 4.0]))
+        win = cm.window(x, y, size)
+        src = cm.window_source(x, y, size)
+        assert src is not None and win.distance is not None and win.sq_distance is not None
+        sl = (slice(src.off_y, src.off_y + src.height), slice(src.off_x, src.off_x + src.width))
+        assert (src.origin_x, src.origin_y, src.width, src.height) == (
+            win.origin_x, win.origin_y, win.width, win.height)
+        assert np.array_equal(src.data[sl], win.data)
+        assert np.array_equal(src.distance[sl], win.distance)
+        assert np.array_equal(src.sq_distance[sl], win.sq_distance)
+
+
+def test_local_path_span_equals_numpy() -> None:
+    rng = np.random.default_rng(8)
+    fused, ref = DwaPlanner(), DwaPlanner()
+    ref.fused = False
+    for _ in range(500):
+        n = int(rng.integers(0, 60))
+        path = np.ascontiguousarray(rng.uniform(-4.0, 4.0, (n, 2)).cumsum(axis=0) * 0.1)
+        pose = Pose2D(float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), 0.0)
+        assert np.array_equal(fused.local_path(pose, path), ref.local_path(pose, path))
+
+
+def test_roll_compose_and_copy_kernels_equal_the_array_versions() -> None:
+    """``roll_into`` equals ``roll_window``, ``compose_into`` equals ``compose_window`` (and
+    reports whether any cell is lethal / unknown), ``inflate_window_known`` equals
+    ``inflate_window``, ``copy_if_changed`` detects every single-cell change (any size)."""
+    rng = np.random.default_rng(9)
+    lut = _cost_table(0.025, 0.21, 0.55, 10.0)
+    for it in range(300):
+        h, w = (int(x) for x in rng.integers(1, 40, 2))
+        ob = rng.random((h, w)) < rng.choice([0.0, 0.05, 0.5])
+        dx, dy = (int(x) for x in rng.integers(-45, 45, 2))
+        if it % 2:
+            dx, dy = dx // 10, dy // 10
+        dst = rng.random((h, w)) < 0.5
+        kernels.roll_into(ob, dst, dx, dy)
+        assert np.array_equal(dst, kernels.roll_window(ob, dx, dy))
+        sh, sw = (int(x) for x in rng.integers(0, 50, 2))
+        sl = rng.random((sh, sw)) < 0.2
+        su = (rng.random((sh, sw)) < 0.3) & ~sl
+        ox, oy = (int(x) for x in rng.integers(-30, 30, 2))
+        use = bool(it % 5)
+        want_l, want_u = kernels.compose_window(ob, sl, su, ox, oy, use)
+        le, un = rng.random((h, w)) < 0.5, rng.random((h, w)) < 0.5
+        any_l, any_u = kernels.compose_into(ob, sl, su, ox, oy, use, le, un)
+        assert np.array_equal(le, want_l) and np.array_equal(un, want_u)
+        assert (any_l, any_u) == (bool(want_l.any()), bool(want_u.any()))
+        got = kernels.inflate_window_known(le, un, lut, 0.025, any_l, any_u)
+        for x, y in zip(got, kernels.inflate_window(le, un, lut, 0.025), strict=True):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+        a = rng.random((h, w)) < 0.5
+        b = a.copy()
+        assert not kernels.copy_if_changed(a, b)
+        b[rng.integers(h), rng.integers(w)] ^= True
+        assert kernels.copy_if_changed(a, b) and np.array_equal(a, b)

@@ -185,6 +185,26 @@ class CostmapConfig(BaseModel):
         return circumscribed_radius(self.footprint)
 
 
+@dataclass(frozen=True, slots=True)
+class WindowSource:
+    """Where a costmap's local window lies in arrays that hold it (:meth:`Costmap.window_source`):
+    window cell (ix, iy), ``0 <= ix < width``, ``0 <= iy < height``, is
+    ``data[iy + off_y, ix + off_x]`` (likewise ``distance``, ``sq_distance``); the window's
+    cell (0, 0) has its lower-left corner at (origin_x, origin_y) (m). The same values as
+    :meth:`Costmap.window`'s copy, without the copy. Read only."""
+
+    data: U8Array
+    distance: F32Array
+    sq_distance: npt.NDArray[np.int32]
+    off_x: int
+    off_y: int
+    width: int
+    height: int
+    origin_x: float
+    origin_y: float
+    resolution: float
+
+
 @dataclass(eq=False)
 class Costmap(GridPlacement):
     """A uint8 cost grid placed in the world frame, with distances (m) to the obstacles."""
@@ -236,6 +256,38 @@ class Costmap(GridPlacement):
         return Costmap(data, self.resolution, self.origin_x + ix0 * self.resolution,
                        self.origin_y + iy0 * self.resolution, dist, sq)
 
+    def window_source(self, cx: float, cy: float, size: float) -> WindowSource | None:
+        """:meth:`window` ``(cx, cy, size)`` as a :class:`WindowSource` (None if this costmap
+        has no squared distances): this costmap's own arrays if it is no larger than the
+        window, else a padded copy made once (:meth:`_padded`, a static map) or, failing
+        that, the window's copy."""
+        if self.distance is None or self.sq_distance is None:
+            return None
+        res = self.resolution
+        n = round(size / res)
+        w, h = self.width, self.height
+        if w <= n and h <= n:
+            return WindowSource(self.data, self.distance, self.sq_distance, 0, 0, w, h,
+                                self.origin_x, self.origin_y, res)
+        ix0 = round((cx - self.origin_x) / res) - n // 2
+        iy0 = round((cy - self.origin_y) / res) - n // 2
+        pad = self._padded(n)
+        if pad is not None:
+            data, dist, sq, p = pad
+            if -p <= ix0 and ix0 + n <= w + p and -p <= iy0 and iy0 + n <= h + p:
+                return WindowSource(data, dist, sq, ix0 + p, iy0 + p, n, n,
+                                    self.origin_x + ix0 * res, self.origin_y + iy0 * res, res)
+        win = self.window(cx, cy, size)
+        assert win.distance is not None and win.sq_distance is not None
+        return WindowSource(win.data, win.distance, win.sq_distance, 0, 0, win.width,
+                            win.height, win.origin_x, win.origin_y, res)
+
+    def _padded(self, n: int) -> tuple[U8Array, F32Array, npt.NDArray[np.int32], int] | None:
+        """This costmap's (data, distance, sq_distance) with ``p`` cells of 255 / inf /
+        ``SQ_FAR`` around them, and ``p`` (>= ``n``); None: not kept (a costmap whose arrays
+        may change; :class:`StaticCostmap` keeps one)."""
+        return None
+
 
 def _distance_from_cost(data: U8Array, resolution: float) -> F32Array:
     lethal = (data == LETHAL) | (data == NO_INFORMATION)
@@ -284,6 +336,26 @@ class StaticCostmap(Costmap):
     config: CostmapConfig = field(default_factory=CostmapConfig)
     lethal_mask: BoolArray | None = None
     unknown_mask: BoolArray | None = None
+    _pad: tuple[U8Array, F32Array, npt.NDArray[np.int32], int] | None = field(
+        default=None, init=False, repr=False)
+
+    def _padded(self, n: int) -> tuple[U8Array, F32Array, npt.NDArray[np.int32], int] | None:
+        """The static map's arrays padded by ``n`` cells (255, inf, ``SQ_FAR``: what
+        :meth:`Costmap.window` fills in off the map), made on the first call: a local window
+        is then a part of them (:meth:`window_source`), not a copy. The static layer is not
+        modified after :meth:`from_map` (a changed map is a new ``StaticCostmap``)."""
+        if self.distance is None or self.sq_distance is None:
+            return None
+        if self._pad is None or self._pad[3] < n:
+            h, w = self.height, self.width
+            data = np.full((h + 2 * n, w + 2 * n), NO_INFORMATION, dtype=np.uint8)
+            dist = np.full((h + 2 * n, w + 2 * n), np.inf, dtype=np.float32)
+            sq = np.full((h + 2 * n, w + 2 * n), SQ_FAR, dtype=np.int32)
+            data[n:n + h, n:n + w] = self.data
+            dist[n:n + h, n:n + w] = self.distance
+            sq[n:n + h, n:n + w] = self.sq_distance
+            self._pad = (data, dist, sq, n)
+        return self._pad
 
     @classmethod
     def from_map(cls, world_map: OccupancyMap, config: CostmapConfig | None = None
@@ -334,6 +406,10 @@ class LocalCostmap:
         self._costmap: Costmap | None = None
         self._built_key: tuple[int, int] | None = None
         self._built_obstacles: BoolArray = self._obstacles.copy()
+        self._spare: BoolArray = self._obstacles.copy()  # the roll's other buffer
+        self._lethal: BoolArray = self._obstacles.copy()  # the rebuild's masks (scratch)
+        self._unknown: BoolArray = self._obstacles.copy()
+        self._no_mask: BoolArray = np.zeros((0, 0), dtype=np.bool_)
         # World-aligned grid, aligned with the static costmap's cells when there is one.
         self._gx = static_map.origin_x if static_map is not None else 0.0
         self._gy = static_map.origin_y if static_map is not None else 0.0
@@ -371,7 +447,8 @@ class LocalCostmap:
         if self._ix0 is not None and self._iy0 is not None:
             dx, dy = ix0 - self._ix0, iy0 - self._iy0
             if dx or dy:
-                self._obstacles = kernels.roll_window(self._obstacles, dx, dy)
+                kernels.roll_into(self._obstacles, self._spare, dx, dy)
+                self._obstacles, self._spare = self._spare, self._obstacles
         self._ix0, self._iy0 = ix0, iy0
 
     def update(self, pose: Pose2D, ranges: npt.ArrayLike, angles: npt.ArrayLike,
@@ -435,22 +512,21 @@ class LocalCostmap:
             return self._costmap
         self._built_key = key
         st = self.static
+        lethal, unknown = self._lethal, self._unknown
         if cfg.use_static_layer and st is not None:
             off_x = round((self._gx + self._ix0 * res - st.origin_x) / res)
             off_y = round((self._gy + self._iy0 * res - st.origin_y) / res)
-            no_mask = np.zeros((0, 0), dtype=np.bool_)
-            s_leth = st.lethal_mask if st.lethal_mask is not None \
-                and st.unknown_mask is not None else no_mask
-            s_unk = st.unknown_mask if st.lethal_mask is not None \
-                and st.unknown_mask is not None else no_mask
-            lethal, unknown = kernels.compose_window(self._obstacles, s_leth, s_unk, off_x,
-                                                     off_y, True)
+            have = st.lethal_mask is not None and st.unknown_mask is not None
+            s_leth = st.lethal_mask if have and st.lethal_mask is not None else self._no_mask
+            s_unk = st.unknown_mask if have and st.unknown_mask is not None else self._no_mask
+            any_l, any_u = kernels.compose_into(self._obstacles, s_leth, s_unk, off_x, off_y,
+                                                True, lethal, unknown)
         else:
-            lethal, unknown = kernels.compose_window(self._obstacles, self._obstacles,
-                                                     self._obstacles, 0, 0, False)
+            any_l, any_u = kernels.compose_into(self._obstacles, self._obstacles,
+                                                self._obstacles, 0, 0, False, lethal, unknown)
         # inflate_sq in one compiled pass (the same values)
         lut = _cost_table(res, self._r_ins, cfg.inflation_radius, cfg.cost_scaling_factor)
-        cost, dist, sq = kernels.inflate_window(lethal, unknown, lut, res)
+        cost, dist, sq = kernels.inflate_window_known(lethal, unknown, lut, res, any_l, any_u)
         self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
                                self._gy + self._iy0 * res, dist, sq)
         return self._costmap

@@ -55,6 +55,7 @@ from ocu_server.nav.costmap import (
     NO_INFORMATION,
     P3DX_FOOTPRINT,
     Costmap,
+    WindowSource,
     cost_of_distance,
 )
 from ocu_server.nav.costmap import circumscribed_radius as _circ
@@ -150,6 +151,28 @@ class _Rollouts:
                                           self.pose.theta)
 
 
+@dataclass
+class _Plan:
+    """What :meth:`DwaPlanner.compute` needs of a planning pass (see :func:`kernels.dwa_plan`)."""
+
+    status: int
+    """0 = no path point in the window, 1 = none of its cells in it, 2 = scored."""
+    best: int = -1
+    n_candidates: int = 0
+    n_valid: int = 0
+    n_pruned: int = 0
+    best_v: float = 0.0
+    best_w: float = 0.0
+    best_cost: float = -1.0
+    escape_cost: float = -1.0
+    escape_v: float = 0.0
+    n_best: int = 1
+    """Step count of the chosen rollout (of the escape reverse when nothing is valid)."""
+    kmax: int = 1
+    local_goal: tuple[float, float] | None = None
+    window: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+
 def _outline(footprint: tuple[tuple[float, float], ...], spacing: float) -> F64Array:
     """Points (P, 2) along the closed footprint polygon, at most ``spacing`` (m) apart."""
     pts = np.asarray(footprint, dtype=np.float64)
@@ -178,6 +201,11 @@ class DwaPlanner:
         self.inflation_radius = 0.55
         self.cost_scaling_factor = 10.0
         """Inflation parameters used to cost footprint points (set by the Navigator)."""
+        self.fused = True
+        """Plan with :func:`kernels.dwa_plan` where the costmap allows (False: the reference
+        Python code, :meth:`_plan_reference`; the same results)."""
+        self._par_key: tuple[float, ...] | None = None
+        self._par: F64Array = np.zeros(0)
         self.reset()
 
     def reset_escape(self) -> None:
@@ -326,7 +354,8 @@ class DwaPlanner:
             cm.origin_y, res, tables[0], tables[1], tables[2], tables[3], tables[4],
             tables[5], self.r_circ + half_diag, 0.5 * self._coarse_step + half_diag,
             np.ascontiguousarray(path_cells[:, 0]), np.ascontiguousarray(path_cells[:, 1]),
-            remaining, cfg.pdist_scale, cfg.gdist_scale, cfg.occdist_scale, n_prunable)
+            remaining, cfg.pdist_scale, cfg.gdist_scale, cfg.occdist_scale, n_prunable, 0, 0,
+            -1, -1)
         return _Rollouts(cost, x_end, y_end, th_end, pose, vs, ws, n, int(n.max()),
                          cfg.sim_time)
 
@@ -439,6 +468,12 @@ class DwaPlanner:
         within half the window of the robot."""
         if path.shape[0] == 0:
             return path
+        if self.fused and path.dtype == np.float64 and path.ndim == 2 \
+                and path.shape[1] == 2 and path.flags.c_contiguous:
+            a, b = kernels.local_path_span(path, pose.x, pose.y,
+                                           self.config.prune_distance ** 2,
+                                           (self.config.window_size / 2.0) ** 2)
+            return path[a:b]
         d2 = (path[:, 0] - pose.x) ** 2 + (path[:, 1] - pose.y) ** 2
         close = np.nonzero(d2 < self.config.prune_distance ** 2)[0]
         start = int(close[0]) if close.size else 0
@@ -496,10 +531,10 @@ class DwaPlanner:
         if path.shape[0] == 0:
             dbg.state, dbg.reason = "no_path", "empty path"
             return Twist2D(), False, dbg
-        cm = costmap.window(pose.x, pose.y, cfg.window_size)
         gx, gy = float(path[-1, 0]), float(path[-1, 1])
         dt = 1.0 / cfg.controller_frequency
         if self.xy_latched or math.hypot(gx - pose.x, gy - pose.y) <= cfg.xy_goal_tolerance:
+            cm = costmap.window(pose.x, pose.y, cfg.window_size)
             if cfg.latch_xy_goal_tolerance:
                 self.xy_latched = True
             dyaw = 0.0 if goal_theta is None else wrap_angle(goal_theta - pose.theta)
@@ -526,19 +561,117 @@ class DwaPlanner:
             dbg.reason = "rotation in place collides"
             return Twist2D(), False, dbg
 
+        src = costmap.window_source(pose.x, pose.y, cfg.window_size) if self.fused else None
+        plan = (self._plan_fused(pose, v, w, path, src) if src is not None
+                else self._plan_reference(pose, v, w, path, costmap))
+        if plan.status < 2:
+            dbg.state, dbg.reason = "no_path", "no path point inside the local window"
+            return Twist2D(), False, dbg
+        dbg.local_goal = plan.local_goal
+        dbg.window = plan.window
+        dbg.n_candidates = plan.n_candidates
+        dbg.n_pruned = plan.n_pruned
+        dbg.n_valid = plan.n_valid
+        x, y = pose.x, pose.y
+        if plan.best >= 0:
+            bv, bw = plan.best_v, plan.best_w
+            if not bv > 0.0:
+                if bw < 0.0:
+                    if self.rotating_right:
+                        self.stuck_right = True
+                    self.rotating_right = True
+                elif bw > 0.0:
+                    if self.rotating_left:
+                        self.stuck_left = True
+                    self.rotating_left = True
+                self.prev_xy = (x, y)
+            self._reset_flags(pose)
+            dbg.state = "moving"
+            dbg.best_cost = plan.best_cost
+            dbg.best_trajectory = kernels.rollout_trajectory(
+                bv, bw, plan.n_best, plan.kmax, cfg.sim_time, x, y, pose.theta)
+            return Twist2D(bv, bw), True, dbg
+
+        # Nothing valid: back up slowly. The original does so even if the reverse footprint
+        # hits something; by default here a blocked reverse is no command (and ends the escape
+        # mode, which could otherwise never end: the robot cannot move the 0.1 m that resets it).
+        ecost = plan.escape_cost
+        if ecost == COLLISION and not cfg.escape_through_obstacles:
+            self.escaping = False
+            dbg.state, dbg.reason = "no_valid", "no valid trajectory (escape blocked)"
+            return Twist2D(), False, dbg
+        if not self.escaping and ecost > UNREACHABLE:
+            self.escape_pose = (x, y, pose.theta)
+            self.escaping = True
+        self._reset_flags(pose)
+        if ecost == COLLISION:
+            ecost = 1.0
+        dbg.best_cost = ecost
+        if ecost < 0.0:
+            dbg.state, dbg.reason = "no_valid", "no valid trajectory"
+            return Twist2D(), False, dbg
+        dbg.state = "escape"
+        dbg.best_trajectory = kernels.rollout_trajectory(
+            plan.escape_v, 0.0, plan.n_best, plan.kmax, cfg.sim_time, x, y, pose.theta)
+        return Twist2D(plan.escape_v, 0.0), True, dbg
+
+    def _fused_params(self, res: float) -> F64Array:
+        """The scalar parameters of :func:`kernels.dwa_plan` (see there), cached per value."""
+        cfg = self.config
+        half_diag = 0.5 * math.sqrt(2.0) * res
+        key = (res, self.r_circ, self._coarse_step, cfg.sim_time, cfg.sim_granularity,
+               cfg.angular_sim_granularity, cfg.pdist_scale, cfg.gdist_scale,
+               cfg.occdist_scale, cfg.controller_frequency, cfg.max_vel_x, cfg.min_vel_x,
+               cfg.acc_lim_x, cfg.max_vel_theta, cfg.min_vel_theta, cfg.acc_lim_theta,
+               cfg.min_in_place_vel_theta, cfg.escape_vel, cfg.heading_lookahead)
+        if self._par_key != key:
+            self._par = np.array([
+                cfg.sim_time, cfg.sim_granularity, cfg.angular_sim_granularity,
+                self.r_circ + half_diag, 0.5 * self._coarse_step + half_diag, cfg.pdist_scale,
+                cfg.gdist_scale, cfg.occdist_scale, 1.0 / cfg.controller_frequency,
+                cfg.max_vel_x, cfg.min_vel_x, cfg.acc_lim_x, cfg.max_vel_theta,
+                cfg.min_vel_theta, cfg.acc_lim_theta, cfg.min_in_place_vel_theta,
+                cfg.escape_vel, cfg.heading_lookahead], dtype=np.float64)
+            self._par_key = key
+        return self._par
+
+    def _plan_fused(self, pose: Pose2D, v: float, w: float, path: F64Array,
+                    src: WindowSource) -> _Plan:
+        """The forward part of :meth:`compute` in one compiled call (:func:`kernels.dwa_plan`:
+        the same values as :meth:`_plan_reference`, tested), on the window ``src`` of a
+        costmap with squared distances (no copy of a static map's window)."""
+        cfg = self.config
+        res = src.resolution
+        t = self._tables(res)
+        p = path if path.flags.c_contiguous and path.dtype == np.float64 \
+            else np.ascontiguousarray(path, dtype=np.float64)
+        (status, best, nc, n_valid, n_pruned, n_best, kmax, bv, bw, bc, ec, lgx, lgy, v_min,
+         v_max, w_min, w_max, _nf, _e) = kernels.dwa_plan(
+            p, pose.x, pose.y, pose.theta, v, w, cfg.prune_distance ** 2,
+            (cfg.window_size / 2.0) ** 2, src.data, src.distance, src.sq_distance, src.off_x,
+            src.off_y, src.width, src.height, src.origin_x, src.origin_y, res,
+            self._fused_params(res), cfg.vx_samples, cfg.vtheta_samples, not self.escaping,
+            self.stuck_left, self.stuck_right, t[0], t[1], t[2], t[3], t[4], t[5])
+        return _Plan(status, best, nc, n_valid, n_pruned, bv, bw, bc, ec, cfg.escape_vel,
+                     n_best, kmax, (lgx, lgy), (v_min, v_max, w_min, w_max))
+
+    def _plan_reference(self, pose: Pose2D, v: float, w: float, path: F64Array,
+                        costmap: Costmap) -> _Plan:
+        """The forward part of :meth:`compute` in Python and numpy around the scoring
+        (:meth:`_evaluate`): the reference of :meth:`_plan_fused`, and the code for
+        costmaps without squared distances."""
+        cfg = self.config
+        cm = costmap.window(pose.x, pose.y, cfg.window_size)
         local = self.local_path(pose, path)
         if local.shape[0] == 0:
-            dbg.state, dbg.reason = "no_path", "no path point inside the local window"
-            return Twist2D(), False, dbg
+            return _Plan(0)
         cells, remaining = self._path_cells(local, cm)
         if cells.shape[0] == 0:
-            dbg.state, dbg.reason = "no_path", "no path point inside the local window"
-            return Twist2D(), False, dbg
+            return _Plan(1)
         lg = local[-1]
-        dbg.local_goal = (float(lg[0]), float(lg[1]))
+        local_goal = (float(lg[0]), float(lg[1]))
         d_goal = math.hypot(float(lg[0]) - pose.x, float(lg[1]) - pose.y)
         v_min, v_max, w_min, w_max = self._window(v, w, d_goal)
-        dbg.window = (v_min, v_max, w_min, w_max)
         nv, nw = cfg.vx_samples, cfg.vtheta_samples
         dv, dw = (v_max - v_min) / (nv - 1), (w_max - w_min) / (nw - 1)
         # Forward candidates in the original loop order: per speed, w = 0 then min .. max - dw;
@@ -548,10 +681,9 @@ class DwaPlanner:
         nf = vs.size - nw - 1
         # Of the forward candidates only the cheapest valid one matters (branch and bound)
         r = self._evaluate(pose, vs, ws, cm, cells, remaining, n_prunable=nf)
-        dbg.n_candidates = int(vs.size)
         costed = r.cost[:-1]
-        dbg.n_pruned = int(np.count_nonzero(costed == np.inf))
-        dbg.n_valid = int(np.count_nonzero((costed >= 0.0) & (costed < np.inf)))
+        n_pruned = int(np.count_nonzero(costed == np.inf))
+        n_valid = int(np.count_nonzero((costed >= 0.0) & (costed < np.inf)))
 
         best = -1
         fc = r.cost[:nf]
@@ -574,48 +706,12 @@ class DwaPlanner:
             j0 = int(np.argmax(first_ok))
             cand = np.where(elig & (np.arange(nw) >= j0), ahead, np.inf)
             best = nf + int(np.argmin(cand))
-
-        x, y = pose.x, pose.y
-        if best >= 0:
-            bv, bw = float(vs[best]), float(ws[best])
-            if not bv > 0.0:
-                if bw < 0.0:
-                    if self.rotating_right:
-                        self.stuck_right = True
-                    self.rotating_right = True
-                elif bw > 0.0:
-                    if self.rotating_left:
-                        self.stuck_left = True
-                    self.rotating_left = True
-                self.prev_xy = (x, y)
-            self._reset_flags(pose)
-            dbg.state = "moving"
-            dbg.best_cost = float(r.cost[best])
-            dbg.best_trajectory = r.trajectory(best)
-            return Twist2D(bv, bw), True, dbg
-
-        # Nothing valid: back up slowly. The original does so even if the reverse footprint
-        # hits something; by default here a blocked reverse is no command (and ends the escape
-        # mode, which could otherwise never end: the robot cannot move the 0.1 m that resets it).
         e = vs.size - 1
-        ecost = float(r.cost[e])
-        if ecost == COLLISION and not cfg.escape_through_obstacles:
-            self.escaping = False
-            dbg.state, dbg.reason = "no_valid", "no valid trajectory (escape blocked)"
-            return Twist2D(), False, dbg
-        if not self.escaping and ecost > UNREACHABLE:
-            self.escape_pose = (x, y, pose.theta)
-            self.escaping = True
-        self._reset_flags(pose)
-        if ecost == COLLISION:
-            ecost = 1.0
-        dbg.best_cost = ecost
-        if ecost < 0.0:
-            dbg.state, dbg.reason = "no_valid", "no valid trajectory"
-            return Twist2D(), False, dbg
-        dbg.state = "escape"
-        dbg.best_trajectory = r.trajectory(e)
-        return Twist2D(float(vs[e]), 0.0), True, dbg
+        sel = best if best >= 0 else e
+        return _Plan(2, best, int(vs.size), n_valid, n_pruned, float(vs[sel]), float(ws[sel]),
+                     float(r.cost[best]) if best >= 0 else -1.0, float(r.cost[e]),
+                     float(vs[e]), int(r.n[sel]), r.kmax, local_goal,
+                     (v_min, v_max, w_min, w_max))
 
     def _reset_flags(self, pose: Pose2D) -> None:
         cfg = self.config

@@ -51,20 +51,27 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
     h, w = mask.shape
     big = _BIG
     g = np.empty((h, w), dtype=np.int32)
-    for j in range(w):  # 1-D distances along the columns, row by row (contiguous)
-        g[0, j] = 0 if mask[0, j] else big
+    m8 = mask.view(np.uint8)
+    # 1-D distances along the columns, row by row (contiguous; branch-free on 0-based row
+    # views, which LLVM vectorises: see roll_into)
+    grow = g[0]
+    mrow = m8[0]
+    for j in range(w):
+        grow[j] = 0 if mrow[j] else big
     for i in range(1, h):
+        prev = g[i - 1]
+        grow = g[i]
+        mrow = m8[i]
         for j in range(w):
-            if mask[i, j]:
-                g[i, j] = 0
-            else:
-                u = g[i - 1, j]
-                g[i, j] = u + 1 if u < big else big
+            u = prev[j] + 1
+            u = u if u < big else big
+            grow[j] = 0 if mrow[j] else u
     for i in range(h - 2, -1, -1):
+        nxt = g[i + 1]
+        grow = g[i]
         for j in range(w):
-            u = g[i + 1, j] + 1
-            if u < g[i, j]:
-                g[i, j] = u
+            u = nxt[j] + 1
+            grow[j] = u if u < grow[j] else grow[j]
     out = np.empty((h, w), dtype=np.int32)
     v = np.empty(w, dtype=np.int64)
     # z[k] = zn[k] / zd[k] (zd > 0): where parabola k of the envelope starts (exact rationals)
@@ -73,9 +80,11 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
     fq2 = np.empty(w, dtype=np.int64)  # f(q) + q^2 of the envelope's parabolas
     limit = np.int64(2**31 - 1)
     for i in range(h):
+        grow = g[i]
+        orow = out[i]
         k = -1
         for q in range(w):
-            gq = g[i, q]
+            gq = grow[q]
             if gq >= big:
                 continue
             a = np.int64(gq) * gq + q * q
@@ -95,15 +104,23 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
                 zd[k] = den
         if k < 0:
             for j in range(w):
-                out[i, j] = limit
+                orow[j] = limit
             continue
-        k2 = 0
-        for j in range(w):
-            while k2 < k and zn[k2 + 1] < j * zd[k2 + 1]:
-                k2 += 1
-            p = v[k2]
-            val = fq2[p] - p * p + (j - p) * (j - p)
-            out[i, j] = val if val < limit else limit
+        # envelope parabola s covers the integers j with z[s] < j <= z[s + 1]: fill them
+        # (no test per cell)
+        j = 0
+        for s in range(k + 1):
+            hi = w - 1
+            if s < k:
+                hz = zn[s + 1] // zd[s + 1]  # floor(z[s + 1]) (zd > 0)
+                if hz < hi:
+                    hi = hz
+            p = v[s]
+            base = fq2[p] - p * p
+            while j <= hi:
+                val = base + (j - p) * (j - p)
+                orow[j] = val if val < limit else limit
+                j += 1
     return out
 
 
@@ -148,40 +165,57 @@ def inflate_window(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: flo
     float32(res)``, unknown cells (not within the inscribed radius) 255, distances to lethal
     *or* unknown cells (0 on unknown cells that only border lethal or unknown ones: nothing
     free is nearer to them than to the obstacles, and no second transform is needed)."""
+    return inflate_window_known(lethal, unknown, lut, res, _any_set(lethal), _any_set(unknown))
+
+
+@numba.njit(cache=True, nogil=True)
+def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: float,
+                         any_lethal: bool, any_unknown: bool
+                         ) -> tuple[U8Array, F32Array, I32Array]:  # pragma: no cover
+    """:func:`inflate_window` given whether any cell is lethal / unknown (as
+    :func:`compose_into` reports): a branch-free pass for every cell's cost and distance,
+    then the unknown cells' corrections."""
     h, w = lethal.shape
     far = np.int32(2**31 - 1)
     r32 = np.float32(res)
     nl = lut.size - 1
-    any_lethal = _any_set(lethal)
-    any_unknown = _any_set(unknown)
     exposed = any_unknown and _any_exposed(unknown, lethal)
-    cost = np.zeros((h, w), dtype=np.uint8)
+    cost = np.empty((h, w), dtype=np.uint8)
     dist = np.empty((h, w), dtype=np.float32)
+    un = unknown.view(np.uint8)
     if any_lethal:
         sq = squared_edt(lethal)
         for i in range(h):
+            srow = sq[i]
+            crow = cost[i]
+            drow = dist[i]
             for j in range(w):
-                s = sq[i, j]
-                c = lut[min(s, nl)]
-                if unknown[i, j]:
-                    if c < 253:
-                        c = 255
-                    if not exposed:
-                        dist[i, j] = 0.0
-                        sq[i, j] = 0
-                        cost[i, j] = c
-                        continue
-                cost[i, j] = c
-                dist[i, j] = np.sqrt(np.float32(s)) * r32
+                s = srow[j]
+                crow[j] = lut[min(s, nl)]
+                drow[j] = np.sqrt(np.float32(s)) * r32
+        if any_unknown:
+            for i in range(h):
+                urow = un[i]
+                crow = cost[i]
+                drow = dist[i]
+                srow = sq[i]
+                for j in range(w):
+                    if urow[j]:
+                        if crow[j] < 253:
+                            crow[j] = 255
+                        if not exposed:
+                            drow[j] = 0.0
+                            srow[j] = 0
     else:
         sq = np.full((h, w), far, dtype=np.int32)
         for i in range(h):
             for j in range(w):
-                if unknown[i, j]:
+                if un[i, j]:
                     cost[i, j] = 255
                     dist[i, j] = 0.0
                     sq[i, j] = 0
                 else:
+                    cost[i, j] = 0
                     dist[i, j] = np.inf
     if exposed:
         sq = squared_edt(lethal | unknown)
@@ -204,18 +238,130 @@ def roll_window(obstacles: BoolArray, dx: int, dy: int) -> BoolArray:  # pragma:
 
 
 @numba.njit(cache=True, nogil=True)
+def roll_into(src: BoolArray, dst: BoolArray, dx: int, dy: int) -> None:  # pragma: no cover
+    """:func:`roll_window` into ``dst`` (same shape, C-contiguous; overwritten): the layer
+    ``src`` moved with its window by (dx, dy) cells, cells that come into view unmarked.
+
+    Row by row as bytes, through 1-D row views indexed from 0 (numba then knows no index
+    is negative, and LLVM vectorises the copy: ~10x faster than 2-D indexing)."""
+    h, w = src.shape
+    s8 = src.view(np.uint8)
+    d8 = dst.view(np.uint8)
+    z = np.uint8(0)
+    if abs(dx) >= w or abs(dy) >= h:
+        for i in range(h):
+            drow = d8[i]
+            for j in range(w):
+                drow[j] = z
+        return
+    j0, j1 = max(-dx, 0), w + min(-dx, 0)  # destination columns that have a source
+    m = j1 - j0
+    for i in range(h):
+        si = i + dy
+        drow = d8[i]
+        if si < 0 or si >= h:
+            for j in range(w):
+                drow[j] = z
+            continue
+        srow = s8[si, j0 + dx:j1 + dx]
+        dmid = drow[j0:j1]
+        for j in range(j0):
+            drow[j] = z
+        for j in range(m):
+            dmid[j] = srow[j]
+        for j in range(j1, w):
+            drow[j] = z
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _compose_off_map(orow: U8Array, lrow: U8Array, urow: U8Array, j0: int, j1: int
+                     ) -> tuple[np.uint8, np.uint8]:  # pragma: no cover - compiled
+    """Columns j0 .. j1 - 1 of a window row off the static map: lethal where marked, else
+    unknown; returns the ORs of both."""
+    one = np.uint8(1)
+    al = np.uint8(0)
+    au = np.uint8(0)
+    for j in range(j0, j1):
+        x = orow[j]
+        lrow[j] = x
+        urow[j] = x ^ one
+        al |= x
+        au |= x ^ one
+    return al, au
+
+
+@numba.njit(cache=True, nogil=True)
+def compose_into(obstacles: BoolArray, static_lethal: BoolArray, static_unknown: BoolArray,
+                 off_x: int, off_y: int, use_static: bool, lethal: BoolArray,
+                 unknown: BoolArray) -> tuple[bool, bool]:  # pragma: no cover - compiled
+    """:func:`compose_window` into the C-contiguous ``lethal`` and ``unknown`` (overwritten),
+    row by row as bytes through 0-based row views (see :func:`roll_into`); returns (any
+    lethal, any unknown) cell."""
+    h, w = obstacles.shape
+    ob = obstacles.view(np.uint8)
+    le = lethal.view(np.uint8)
+    un = unknown.view(np.uint8)
+    one = np.uint8(1)
+    any_l = np.uint8(0)
+    any_u = np.uint8(0)
+    if not use_static:
+        for i in range(h):
+            orow = ob[i]
+            lrow = le[i]
+            urow = un[i]
+            for j in range(w):
+                x = orow[j]
+                lrow[j] = x
+                any_l |= x
+                urow[j] = np.uint8(0)
+        return any_l != 0, False
+    sh, sw = static_lethal.shape
+    i0, i1 = max(-off_y, 0), min(sh - off_y, h)
+    j0, j1 = max(-off_x, 0), min(sw - off_x, w)
+    sl = static_lethal.view(np.uint8)
+    su = static_unknown.view(np.uint8)
+    for i in range(h):
+        orow = ob[i]
+        lrow = le[i]
+        urow = un[i]
+        if i < i0 or i >= i1 or j1 <= j0:  # off the static map: unknown unless marked
+            al, au = _compose_off_map(orow, lrow, urow, 0, w)
+            any_l |= al
+            any_u |= au
+            continue
+        al, au = _compose_off_map(orow, lrow, urow, 0, j0)
+        any_l |= al
+        any_u |= au
+        al, au = _compose_off_map(orow, lrow, urow, j1, w)
+        any_l |= al
+        any_u |= au
+        srow = sl[i + off_y, j0 + off_x:j1 + off_x]
+        qrow = su[i + off_y, j0 + off_x:j1 + off_x]
+        omid = orow[j0:j1]
+        lmid = lrow[j0:j1]
+        umid = urow[j0:j1]
+        for j in range(j1 - j0):  # branch-free (bools as 0 / 1 bytes)
+            lj = omid[j] | srow[j]
+            uj = qrow[j] & (lj ^ one)
+            lmid[j] = lj
+            umid[j] = uj
+            any_l |= lj
+            any_u |= uj
+    return any_l != 0, any_u != 0
+
+
+@numba.njit(cache=True, nogil=True)
 def marked_in_laser_frame(obstacles: BoolArray, res: float, off_x: float, off_y: float,
                           cos_l: float, sin_l: float
                           ) -> tuple[IntArray, IntArray, F32Array, F32Array]:  # pragma: no cover
     """The marked cells (row-major, as ``np.nonzero``) and their centres in the laser frame,
     in float32 as ``LocalCostmap.update`` computes them: ``d = (j + 0.5) res + off`` (float32),
     ``fx = c dx + s dy``, ``fy = c dy - s dx`` with ``c, s = float32(cos_l), float32(sin_l)``."""
-    h, w = obstacles.shape
+    w = obstacles.shape[1]
+    flat = obstacles.reshape(-1).view(np.uint8)
     m = 0
-    for i in range(h):
-        for j in range(w):
-            if obstacles[i, j]:
-                m += 1
+    for q in range(flat.size):
+        m += flat[q]
     oyi = np.empty(m, dtype=np.intp)
     oxi = np.empty(m, dtype=np.intp)
     fx = np.empty(m, dtype=np.float32)
@@ -227,9 +373,15 @@ def marked_in_laser_frame(obstacles: BoolArray, res: float, off_x: float, off_y:
     c = np.float32(cos_l)
     s = np.float32(sin_l)
     k = 0
-    for i in range(h):
-        for j in range(w):
-            if obstacles[i, j]:
+    n8 = flat.size // 8
+    w64 = flat[:n8 * 8].view(np.uint64)
+    for q8 in range(n8 + 1):
+        if q8 < n8 and w64[q8] == 0:  # 8 unmarked cells
+            continue
+        for q in range(q8 * 8, min(q8 * 8 + 8, flat.size)):
+            if flat[q]:
+                i = q // w
+                j = q - i * w
                 dx = (np.float32(j) + half) * r32 + ox
                 dy = (np.float32(i) + half) * r32 + oy
                 oyi[k] = i
@@ -305,14 +457,22 @@ def clear_footprint(obstacles: BoolArray, x0: int, x1: int, y0: int, y1: int, ox
 @numba.njit(cache=True, nogil=True)
 def copy_if_changed(src: BoolArray, dst: BoolArray) -> bool:  # pragma: no cover - compiled
     """Whether ``src`` differs from ``dst`` (same shape, both C-contiguous); if so ``dst``
-    becomes a copy."""
+    becomes a copy. Compared 8 bytes at a time where the size allows."""
     a = src.reshape(-1).view(np.uint8)
     b = dst.reshape(-1).view(np.uint8)
-    diff = np.uint8(0)
-    for i in range(a.size):
-        diff |= a[i] ^ b[i]
+    n = a.size
+    n8 = n // 8
+    diff = np.uint64(0)
+    if n8 > 0:
+        a64 = a[:n8 * 8].view(np.uint64)
+        b64 = b[:n8 * 8].view(np.uint64)
+        for i in range(n8):
+            diff |= a64[i] ^ b64[i]
+    for i in range(n8 * 8, n):
+        diff |= np.uint64(a[i] ^ b[i])
     if diff:
-        b[:] = a
+        for i in range(n):  # (a loop: numba's slice assignment is ~5x slower here)
+            b[i] = a[i]
         return True
     return False
 
@@ -479,7 +639,8 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                    fine_y: F32Array, band_dist: float, unsure_dist: float,
                    path_x: IntArray, path_y: IntArray, remaining: F64Array,
                    pdist_scale: float, gdist_scale: float, occdist_scale: float,
-                   n_prunable: int
+                   n_prunable: int, off_x: int = 0, off_y: int = 0, win_w: int = -1,
+                   win_h: int = -1
                    ) -> tuple[F64Array, F64Array, F64Array, F64Array, IntArray]:
     """``DwaPlanner._evaluate`` in one pass: roll out every (v, w) candidate from the pose
     (x0, y0, theta0) and score it; returns ``(cost, x_end, y_end, th_end, n)`` (cost
@@ -511,10 +672,17 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     cost is ``inf``). The cheapest valid rollout, its index and its cost are exactly those
     of costing all of them. The other rollouts are always costed.
 
+    The window may be a part of larger arrays: window cell (ix, iy), ``0 <= ix < win_w``,
+    ``0 <= iy < win_h``, is array cell ``[iy + off_y, ix + off_x]`` (``win_w = -1``: the
+    whole arrays); the caller guarantees the window lies inside the arrays (a padded static
+    map, :meth:`Costmap.window_source`), so this equals scoring on a copy of the window.
+
     One flat loop on purpose: a per-point helper function costs ~10x more (every call
     increments and decrements the reference counts of the arrays it is passed).
     """
     h, w = data.shape
+    if win_w >= 0:
+        h, w = win_h, win_w
     nr = vs.size
     nl_c = lut_centre.size - 1
     nl_o = lut_outline.size - 1
@@ -620,9 +788,9 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             ix = math.floor((x - origin_x) / res)
             iy = math.floor((y - origin_y) / res)
             if 0 <= ix < w and 0 <= iy < h:
-                c = int(data[iy, ix])
-                d = float(dist[iy, ix])
-                s = int(sq[iy, ix])
+                c = int(data[iy + off_y, ix + off_x])
+                d = float(dist[iy + off_y, ix + off_x])
+                s = int(sq[iy + off_y, ix + off_x])
             else:
                 c = 255
                 d = 0.0
@@ -643,8 +811,8 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                     jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
                     jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
                     if 0 <= jx < w and 0 <= jy < h:
-                        dq = dist[jy, jx]
-                        sqq = int(sq[jy, jx])
+                        dq = dist[jy + off_y, jx + off_x]
+                        sqq = int(sq[jy + off_y, jx + off_x])
                     else:
                         dq = np.float32(0.0)
                         sqq = 0
@@ -660,7 +828,8 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                     for q in range(fine_x.size):
                         jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
                         jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
-                        cq = int(data[jy, jx]) if 0 <= jx < w and 0 <= jy < h else 255
+                        cq = int(data[jy + off_y, jx + off_x]) \
+                            if 0 <= jx < w and 0 <= jy < h else 255
                         if cq > fmax:
                             fmax = cq
                         if cq >= 254:  # lethal or unknown under the outline: a collision
@@ -755,6 +924,181 @@ def path_distances(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
     return pd, gd
 
 
+@numba.njit(cache=True, nogil=True)
+def local_path_span(path: F64Array, x: float, y: float, prune2: float, half2: float
+                    ) -> tuple[int, int]:  # pragma: no cover - compiled
+    """``DwaPlanner.local_path`` as a slice ``path[a:b]`` of the (N, 2) path (m): from the
+    first point closer than ``sqrt(prune2)`` to (x, y) (else the first point), the first run
+    of points within ``sqrt(half2)``; (0, 0) if there is none. Squared distances as numpy's
+    ``(px - x) ** 2 + (py - y) ** 2``."""
+    n = path.shape[0]
+    start = 0
+    for i in range(n):
+        dx = path[i, 0] - x
+        dy = path[i, 1] - y
+        if dx * dx + dy * dy < prune2:
+            start = i
+            break
+    a = -1
+    for i in range(start, n):
+        dx = path[i, 0] - x
+        dy = path[i, 1] - y
+        inside = dx * dx + dy * dy <= half2
+        if a < 0:
+            if inside:
+                a = i
+        elif not inside:
+            return a, i
+    if a < 0:
+        return 0, 0
+    return a, n
+
+
+@numba.njit(cache=True, nogil=True)
+def local_path_cells(path: F64Array, a: int, b: int, origin_x: float, origin_y: float,
+                     res: float, width: int, height: int
+                     ) -> tuple[IntArray, F64Array]:  # pragma: no cover - compiled
+    """``DwaPlanner._path_cells(path[a:b], window)``: the polyline's arc lengths (``np.cumsum``
+    of ``np.hypot`` of ``np.diff``: sequential sums, C ``hypot``), :func:`densify` to
+    ``res / 2``, then :func:`path_cells` in the window (origin, cells)."""
+    m = b - a
+    px = np.empty(m, dtype=np.float64)
+    py = np.empty(m, dtype=np.float64)
+    for i in range(m):
+        px[i] = path[a + i, 0]
+        py[i] = path[a + i, 1]
+    if m > 1:
+        s = np.empty(m, dtype=np.float64)
+        s[0] = 0.0
+        acc = 0.0
+        for i in range(1, m):
+            h = math.hypot(px[i] - px[i - 1], py[i] - py[i - 1])
+            acc = h if i == 1 else acc + h
+            s[i] = acc
+        px, py = densify(s, px, py, res / 2.0)
+    return path_cells(px, py, origin_x, origin_y, res, width, height)
+
+
+@numba.njit(cache=True, nogil=True)
+def dwa_plan(path: F64Array, x0: float, y0: float, theta0: float, v: float, w: float,
+             prune2: float, half2: float, data: U8Array, dist: F32Array, sq: I32Array,
+             off_x: int, off_y: int, win_w: int, win_h: int, origin_x: float,
+             origin_y: float, res: float, par: F64Array, nv: int, nw: int, forward: bool,
+             stuck_left: bool, stuck_right: bool, lut_centre: U8Array, lut_outline: U8Array,
+             coarse_x: F32Array, coarse_y: F32Array, fine_x: F32Array, fine_y: F32Array
+             ) -> tuple[int, int, int, int, int, int, int, float, float, float, float, float,
+                        float, float, float, float, float, int, int]:  # pragma: no cover
+    """``DwaPlanner.compute``'s forward part in one call, the same values as the Python code
+    it replaces (:meth:`DwaPlanner._compute_reference`): the local path
+    (:func:`local_path_span`) and its window cells (:func:`local_path_cells`), the dynamic
+    window, the candidates (:func:`dwa_candidates`), their scores (:func:`score_rollouts`,
+    branch and bound over the forward ones), the best forward candidate and the rotations'
+    rule (look-ahead points ``x + L cos(th)``, ``y + L sin(th)`` with the C library's cos / sin,
+    what numpy's float64 cos / sin compute here).
+
+    ``par`` = (sim_time, sim_granularity, angular_sim_granularity, band_dist, unsure_dist,
+    pdist_scale, gdist_scale, occdist_scale, dt, max_vel_x, min_vel_x, acc_lim_x,
+    max_vel_theta, min_vel_theta, acc_lim_theta, min_in_place_vel_theta, escape_vel,
+    heading_lookahead). Returns ``(status, best, n_candidates, n_valid, n_pruned, n_best,
+    kmax, best_v, best_w, best_cost, escape_cost, lg_x, lg_y, v_min, v_max, w_min, w_max,
+    nf, escape_index)``; status 0 = no path point in the window, 1 = none of its cells in
+    the window (both "no_path"), 2 = scored (``best`` = -1 if nothing valid).
+    """
+    sim_time = par[0]
+    a, b = local_path_span(path, x0, y0, prune2, half2)
+    z = 0.0
+    if b <= a:
+        return 0, -1, 0, 0, 0, 0, 0, z, z, z, z, z, z, z, z, z, z, 0, 0
+    cells, remaining = local_path_cells(path, a, b, origin_x, origin_y, res, win_w, win_h)
+    if cells.shape[0] == 0:
+        return 1, -1, 0, 0, 0, 0, 0, z, z, z, z, z, z, z, z, z, z, 0, 0
+    lgx = path[b - 1, 0]
+    lgy = path[b - 1, 1]
+    d_goal = math.hypot(lgx - x0, lgy - y0)
+    dt = par[8]
+    v_max = max(min(par[9], d_goal / sim_time, v + par[11] * dt), par[10])
+    v_min = max(par[10], v - par[11] * dt)
+    w_max = min(par[12], w + par[14] * dt)
+    w_min = max(par[13], w - par[14] * dt)
+    dv = (v_max - v_min) / (nv - 1)
+    dw = (w_max - w_min) / (nw - 1)
+    vs, ws, raw = dwa_candidates(v_min, dv, nv, w_min, dw, nw, forward, par[15], par[16])
+    nr = vs.size
+    nf = nr - nw - 1
+    path_x = np.ascontiguousarray(cells[:, 0])
+    path_y = np.ascontiguousarray(cells[:, 1])
+    cost, x_end, y_end, th_end, n = score_rollouts(
+        vs, ws, sim_time, par[1], par[2], x0, y0, theta0, data, dist, sq, origin_x,
+        origin_y, res, lut_centre, lut_outline, coarse_x, coarse_y, fine_x, fine_y, par[3],
+        par[4], path_x, path_y, remaining, par[5], par[6], par[7], nf, off_x, off_y, win_w,
+        win_h)
+    n_pruned = 0
+    n_valid = 0
+    for i in range(nr - 1):
+        ci = cost[i]
+        if ci == np.inf:
+            n_pruned += 1
+        elif ci >= 0.0:
+            n_valid += 1
+    best = -1
+    any_valid = False
+    for i in range(nf):
+        if cost[i] >= 0.0:
+            any_valid = True
+            break
+    if nf > 0 and any_valid:
+        bv = np.inf
+        best = 0
+        for i in range(nf):
+            ci = cost[i] if cost[i] >= 0.0 else np.inf
+            if ci < bv:
+                bv = ci
+                best = i
+    # Rotations: look-ahead points, their goal distances, the original's rule.
+    lix = np.empty(nw, dtype=np.intp)
+    liy = np.empty(nw, dtype=np.intp)
+    hl = par[17]
+    for j in range(nw):
+        r = nf + j
+        lx = x_end[r] + hl * math.cos(th_end[r])
+        ly = y_end[r] + hl * math.sin(th_end[r])
+        lix[j] = math.floor((lx - origin_x) / res)
+        liy[j] = math.floor((ly - origin_y) / res)
+    ahead = path_distances(lix, liy, path_x, path_y, remaining)[1]
+    best_cost = cost[best] if best >= 0 else -1.0
+    j0 = -1
+    for j in range(nw):
+        rc = cost[nf + j]
+        l_in = 0 <= lix[j] < win_w and 0 <= liy[j] < win_h
+        allowed = (raw[j] < 0.0 and not stuck_left) or (raw[j] > 0.0 and not stuck_right)
+        elig = rc >= 0.0 and l_in and allowed
+        if elig and j0 < 0 and (rc <= best_cost or best < 0):
+            j0 = j
+    if j0 >= 0:
+        bj = -1
+        bv = np.inf
+        for j in range(nw):
+            rc = cost[nf + j]
+            l_in = 0 <= lix[j] < win_w and 0 <= liy[j] < win_h
+            allowed = (raw[j] < 0.0 and not stuck_left) or (raw[j] > 0.0 and not stuck_right)
+            ca = ahead[j] if (rc >= 0.0 and l_in and allowed and j >= j0) else np.inf
+            if bj < 0 or ca < bv:
+                bv = ca
+                bj = j
+        best = nf + bj
+    kmax = 1
+    for i in range(nr):
+        if n[i] > kmax:
+            kmax = n[i]
+    e = nr - 1
+    bvel = vs[best] if best >= 0 else 0.0
+    bw = ws[best] if best >= 0 else 0.0
+    bc = cost[best] if best >= 0 else -1.0
+    nb = n[best] if best >= 0 else n[e]
+    return (2, best, nr, n_valid, n_pruned, nb, kmax, bvel, bw, bc, cost[e], lgx, lgy, v_min,
+            v_max, w_min, w_max, nf, e)
+
+
 def warm_up() -> float:
     """Compile (or load from the cache) every kernel; returns the seconds it took."""
     t0 = time.perf_counter()
@@ -767,11 +1111,21 @@ def warm_up() -> float:
     score_rollouts(z64, z64, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0, np.zeros((2, 2), dtype=np.uint8),
                    np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32),
                    0.0, 0.0, 1.0, lut, lut, z32, z32, z32, z32, 1.0, 1.0, i1, i1, z64,
-                   1.0, 1.0, 1.0, 1)
+                   1.0, 1.0, 1.0, 1, 0, 0, -1, -1)
+    path2 = np.zeros((2, 2))
+    dwa_plan(path2, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 4.0, np.zeros((2, 2), dtype=np.uint8),
+             np.zeros((2, 2), dtype=np.float32), np.zeros((2, 2), dtype=np.int32), 0, 0, 2, 2,
+             0.0, 0.0, 1.0, np.ones(18), 2, 2, True, False, False, lut, lut, z32, z32, z32, z32)
+    local_path_span(path2, 0.0, 0.0, 1.0, 1.0)
+    local_path_cells(path2, 0, 2, 0.0, 0.0, 1.0, 2, 2)
     rollout_trajectory(0.1, 0.1, 2, 3, 1.0, 0.0, 0.0, 0.0)
     path_distances(i1, i1, i1, i1, z64)
     b2 = np.zeros((2, 2), dtype=np.bool_)
     b2 = roll_window(b2, 1, 0)
+    roll_into(b2, b2.copy(), 1, 0)
+    compose_into(b2, b2, b2, 0, 0, True, b2.copy(), b2.copy())
+    inflate_window_known(np.eye(2, dtype=np.bool_), ~np.eye(2, dtype=np.bool_),
+                         np.zeros(2, dtype=np.uint8), 1.0, True, True)
     oyi, oxi, fx, fy = marked_in_laser_frame(b2, 1.0, 0.0, 0.0, 1.0, 0.0)
     clear_and_mark(b2, oyi, oxi, fx, fy, np.ones(2), np.zeros(2), 1.0, 1.0, 1.0, 0.0, 0.0,
                    0.0, 0.0, 0.0)
