@@ -493,3 +493,49 @@ def test_roll_compose_and_copy_kernels_equal_the_array_versions() -> None:
         assert not kernels.copy_if_changed(a, b)
         b[rng.integers(h), rng.integers(w)] ^= True
         assert kernels.copy_if_changed(a, b) and np.array_equal(a, b)
+
+
+def test_sq_thresholds_split_the_distances() -> None:
+    """The scoring's integer thresholds on squared cell distances give the same answers as
+    comparing the float32 distances a costmap holds."""
+    for res in (0.025, 0.05, 0.1, 0.0333):
+        for band in (0.0, 0.01, 0.3, 0.3283, 1.7):
+            s_band, s_uns = kernels._sq_thresholds(res, band, band)
+            sq = np.arange(4 * max(s_band, s_uns) + 10)
+            d = (np.sqrt(sq.astype(np.float32)) * np.float32(res)).astype(np.float64)
+            assert np.array_equal(sq < s_band, d < band)
+            assert np.array_equal(sq < s_uns, d <= band)
+
+
+def test_path_distances_along_equals_path_distances() -> None:
+    """The skipping search along the path gives the brute-force distances (the last nearest
+    cell on ties) for paths made by ``path_cells`` (leaving and re-entering the window) and
+    falls back to the brute force for other ``remaining`` lengths."""
+    rng = np.random.default_rng(13)
+    n_long = 0
+    for it in range(400):
+        k = int(rng.integers(1, 40))
+        pts = np.cumsum(rng.normal(0.0, 0.3, (k, 2)), axis=0) + 2.0
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        px, py = kernels.densify(s, np.ascontiguousarray(pts[:, 0]),
+                                 np.ascontiguousarray(pts[:, 1]), 0.0125) if k > 1 \
+            else (pts[:, 0].copy(), pts[:, 1].copy())
+        cells, remaining = kernels.path_cells(px, py, 0.0, 0.0, 0.025, 160, 160)
+        if cells.shape[0] == 0:
+            continue
+        n_long += int(cells.shape[0] > 100)
+        qx = rng.integers(-20, 180, 300).astype(np.intp)
+        qy = rng.integers(-20, 180, 300).astype(np.intp)
+        if it % 3 == 0:  # queries near the path, as the DWA's end points are
+            pick = rng.integers(0, cells.shape[0], 300)
+            qx = (cells[pick, 0] + rng.integers(-3, 4, 300)).astype(np.intp)
+            qy = (cells[pick, 1] + rng.integers(-3, 4, 300)).astype(np.intp)
+        cx, cy = np.ascontiguousarray(cells[:, 0]), np.ascontiguousarray(cells[:, 1])
+        want = kernels.path_distances(qx, qy, cx, cy, remaining)
+        got = kernels.path_distances_along(qx, qy, cx, cy, remaining)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+        bogus = remaining[::-1].copy()
+        got = kernels.path_distances_along(qx, qy, cx, cy, bogus)
+        want = kernels.path_distances(qx, qy, cx, cy, bogus)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+    assert n_long > 50

@@ -393,6 +393,8 @@ class LocalCostmap:
         self.static = static_map
         self.n = round(self.config.window_size / self.config.resolution)
         self._r_ins = self.config.inscribed_radius
+        # footprint clearing's cell radius (the config's radius is computed on each access)
+        self._k_foot = math.ceil(self.config.circumscribed_radius / self.config.resolution) + 1
         poly = np.asarray(self.config.footprint, dtype=np.float64)
         self._area2 = float(np.sum(poly[:, 0] * np.roll(poly[:, 1], -1)
                                    - np.roll(poly[:, 0], -1) * poly[:, 1]))
@@ -489,7 +491,7 @@ class LocalCostmap:
     def _clear_footprint(self, pose: Pose2D, ox: float, oy: float) -> None:
         """Unmark the cells whose centres lie inside the robot's footprint polygon."""
         res = self.config.resolution
-        k = math.ceil(self.config.circumscribed_radius / res) + 1
+        k = self._k_foot
         cx, cy = math.floor((pose.x - ox) / res), math.floor((pose.y - oy) / res)
         x0, x1 = max(cx - k, 0), min(cx + k + 1, self.n)
         y0, y1 = max(cy - k, 0), min(cy + k + 1, self.n)

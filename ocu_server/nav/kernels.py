@@ -129,19 +129,28 @@ def _any_exposed(unknown: BoolArray, lethal: BoolArray) -> bool:  # pragma: no c
     """Whether an unknown cell has an 8-neighbour that is neither unknown nor lethal, i.e.
     whether an open cell has an unknown cell in its 3 x 3 neighbourhood: per row, the column
     ORs of the unknown rows above / at / below it, then a branch-free 3-wide OR along the row
-    (~7x faster than testing each unknown cell's neighbours on a mostly-unknown window)."""
+    (~7x faster than testing each unknown cell's neighbours on a mostly-unknown window), on
+    0-based row views (vectorised, see :func:`roll_into`)."""
     h, w = unknown.shape
     u = unknown.view(np.uint8)
     le = lethal.view(np.uint8)
     col = np.zeros(w + 2, dtype=np.uint8)
+    one = np.uint8(1)
     for i in range(h):
         lo = i - 1 if i > 0 else 0
         hi = i + 1 if i < h - 1 else h - 1
+        ua = u[lo]
+        ub = u[i]
+        uc = u[hi]
+        lr = le[i]
+        cmid = col[1:w + 1]
         for j in range(w):
-            col[j + 1] = u[lo, j] | u[i, j] | u[hi, j]
+            cmid[j] = ua[j] | ub[j] | uc[j]
+        c0 = col[0:w]
+        c2 = col[2:w + 2]
         acc = np.uint8(0)
         for j in range(w):
-            acc |= (col[j] | col[j + 1] | col[j + 2]) & ~(u[i, j] | le[i, j]) & np.uint8(1)
+            acc |= (c0[j] | cmid[j] | c2[j]) & ~(ub[j] | lr[j]) & one
         if acc:
             return True
     return False
@@ -185,27 +194,24 @@ def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, re
     un = unknown.view(np.uint8)
     if any_lethal:
         sq = squared_edt(lethal)
-        for i in range(h):
+        zero = np.float32(0.0)
+        hide = any_unknown and not exposed  # hidden unknown cells: distance 0
+        for i in range(h):  # one branch-free pass (selects) on 0-based row views
             srow = sq[i]
             crow = cost[i]
             drow = dist[i]
+            urow = un[i]
             for j in range(w):
                 s = srow[j]
-                crow[j] = lut[min(s, nl)]
-                drow[j] = np.sqrt(np.float32(s)) * r32
-        if any_unknown:
-            for i in range(h):
-                urow = un[i]
-                crow = cost[i]
-                drow = dist[i]
-                srow = sq[i]
-                for j in range(w):
-                    if urow[j]:
-                        if crow[j] < 253:
-                            crow[j] = 255
-                        if not exposed:
-                            drow[j] = 0.0
-                            srow[j] = 0
+                c = lut[min(s, nl)]
+                d = np.sqrt(np.float32(s)) * r32
+                uj = urow[j] != 0
+                crow[j] = np.uint8(255) if uj and c < 253 else c
+                if hide:
+                    drow[j] = zero if uj else d
+                    srow[j] = 0 if uj else s
+                else:
+                    drow[j] = d
     else:
         sq = np.full((h, w), far, dtype=np.int32)
         for i in range(h):
@@ -631,6 +637,24 @@ def _arc_point(straight: bool, v: float, vw: float, t: float, x0: float, y0: flo
 
 
 @numba.njit(cache=True, nogil=True)
+def _sq_thresholds(res: float, band_dist: float, unsure_dist: float
+                   ) -> tuple[int, int]:  # pragma: no cover - compiled
+    """(S_band, S_unsure): the squared cell distances ``s`` whose distance ``float64(sqrt(
+    float32(s)) * float32(res))`` is ``< band_dist`` are exactly ``s < S_band``, those whose
+    distance is ``<= unsure_dist`` exactly ``s < S_unsure`` (the distance is non-decreasing
+    in ``s``)."""
+    r32 = np.float32(res)
+    s_band = 0
+    while np.float64(np.sqrt(np.float32(s_band)) * r32) < band_dist and s_band < 2**30:
+        s_band += 1
+    s_unsure = 0
+    while np.float64(np.sqrt(np.float32(s_unsure)) * r32) <= unsure_dist \
+            and s_unsure < 2**30:
+        s_unsure += 1
+    return s_band, s_unsure
+
+
+@numba.njit(cache=True, nogil=True)
 def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity: float,
                    angular_sim_granularity: float, x0: float, y0: float, theta0: float,
                    data: U8Array, dist: F32Array, sq: I32Array, origin_x: float,
@@ -659,7 +683,12 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     centre cell's cost (collision if inscribed / lethal / unknown or off the grid) and the
     inflation cost of its obstacle distance minus the inscribed radius; within
     ``band_dist`` of an obstacle the coarse footprint outline on the distance field and,
-    within ``unsure_dist``, the fine outline cell by cell (lethal / unknown = collision). A
+    within ``unsure_dist``, the fine outline cell by cell (lethal / unknown = collision). The
+    distances are read as squared cell distances ``sq`` and compared with integer thresholds
+    (:func:`_sq_thresholds`): exact, as a costmap's ``dist`` is ``sqrt(float32(sq)) *
+    float32(res)`` cell by cell (``inf`` where ``sq`` is ``SQ_FAR``), a non-decreasing
+    function of ``sq``, so the smallest distance is that of the smallest ``sq`` (``dist``
+    itself is no longer read). A
     rollout stops being costed at its first collision. The cost is ``A + occdist_scale *
     occ`` with ``A = pdist_scale * path_dist + gdist_scale * goal_dist`` of its last point's
     cell (:func:`path_distances`).
@@ -669,7 +698,9 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     end points and ``A`` come first (cheap), then they are costed in increasing ``A``; as the
     cost is ``A`` plus a non-negative term (and rounding is monotone), a rollout whose ``A``
     exceeds the lowest valid cost found so far cannot be the cheapest and is not costed (its
-    cost is ``inf``). The cheapest valid rollout, its index and its cost are exactly those
+    cost is ``inf``); likewise one whose ``A + occdist_scale * occ`` exceeds it part-way
+    (``occ`` only grows along the rollout) stops being costed there (``inf``: it is dearer,
+    or a collision). The cheapest valid rollout, its index and its cost are exactly those
     of costing all of them. The other rollouts are always costed.
 
     The window may be a part of larger arrays: window cell (ix, iy), ``0 <= ix < win_w``,
@@ -683,6 +714,7 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     h, w = data.shape
     if win_w >= 0:
         h, w = win_h, win_w
+    s_band, s_unsure = _sq_thresholds(res, band_dist, unsure_dist)
     nr = vs.size
     nl_c = lut_centre.size - 1
     nl_o = lut_outline.size - 1
@@ -735,7 +767,7 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         th_end[r] = th
         last_ix[r] = math.floor((x - origin_x) / res)
         last_iy[r] = math.floor((y - origin_y) / res)
-    pd, gd = path_distances(last_ix, last_iy, path_x, path_y, remaining)
+    pd, gd = path_distances_along(last_ix, last_iy, path_x, path_y, remaining)
     base = np.empty(nr, dtype=np.float64)
     for r in range(nr):
         base[r] = pdist_scale * pd[r] + gdist_scale * gd[r]
@@ -777,6 +809,7 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         s_th = sin0
         hr = h0
         orr = o0
+        cut = False
         x = x0
         y = y0
         for k in range(k_lo, k_hi):
@@ -789,41 +822,33 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             iy = math.floor((y - origin_y) / res)
             if 0 <= ix < w and 0 <= iy < h:
                 c = int(data[iy + off_y, ix + off_x])
-                d = float(dist[iy + off_y, ix + off_x])
                 s = int(sq[iy + off_y, ix + off_x])
             else:
                 c = 255
-                d = 0.0
                 s = 0
             hp = c >= 253
             o = float(c)
             lc = float(lut_centre[min(s, nl_c)])
             if lc > o:
                 o = lc
-            if not hp and d < band_dist:
+            if not hp and s < s_band:  # dist < band_dist
                 gx = np.float32((x - origin_x) * inv)
                 gy = np.float32((y - origin_y) * inv)
                 cs = np.float32(c_th)
                 sn = np.float32(s_th)
-                dmin = np.float32(np.inf)
                 smin = 2**31 - 1
                 for q in range(coarse_x.size):
                     jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
                     jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
-                    if 0 <= jx < w and 0 <= jy < h:
-                        dq = dist[jy + off_y, jx + off_x]
-                        sqq = int(sq[jy + off_y, jx + off_x])
-                    else:
-                        dq = np.float32(0.0)
-                        sqq = 0
-                    if dq < dmin:
-                        dmin = dq
+                    sqq = int(sq[jy + off_y, jx + off_x]) if 0 <= jx < w and 0 <= jy < h else 0
                     if sqq < smin:
                         smin = sqq
+                        if smin == 0:  # nothing is lower
+                            break
                 lo = float(lut_outline[min(smin, nl_o)])
                 if lo > o:
                     o = lo
-                if np.float64(dmin) <= unsure_dist:
+                if smin < s_unsure:  # the smallest outline distance <= unsure_dist
                     fmax = 0
                     for q in range(fine_x.size):
                         jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
@@ -845,8 +870,13 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                 hr = True
             elif o > orr:
                 orr = o
+                if r < npr and base[r] + occdist_scale * orr > bound:
+                    cut = True  # its cost can only grow: it cannot be the cheapest
+                    break
         if r >= 0:
-            if hr:
+            if cut:
+                cost[r] = np.inf
+            elif hr:
                 cost[r] = -1.0
             else:
                 cost[r] = base[r] + occdist_scale * orr
@@ -883,6 +913,49 @@ def rollout_trajectory(v: float, w: float, n: int, kmax: int, sim_time: float, x
         out[k, 1] = y
         out[k, 2] = th
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def path_distances_along(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
+                         remaining: F64Array) -> tuple[F64Array, F64Array]:  # pragma: no cover
+    """:func:`path_distances` (the same values) for a path whose ``remaining`` lengths are at
+    least the 4-connected lengths between its cells (as :func:`path_cells` makes them: the
+    sums of the L1 steps; checked, else :func:`path_distances`). Then for a query at
+    distance ``D`` from path cell j, a later cell i is at least ``D - (remaining[j] -
+    remaining[i])`` away (triangle inequality), so every cell before the first i with
+    ``remaining[j] - remaining[i] >= D - best`` is farther than the nearest one found so
+    far and is skipped: near the path (the DWA's end points) most of a long path is."""
+    npath = px.size
+    for j in range(npath - 1):
+        step = abs(px[j + 1] - px[j]) + abs(py[j + 1] - py[j])
+        if not remaining[j] - remaining[j + 1] >= step:
+            return path_distances(qx, qy, px, py, remaining)
+    nq = qx.size
+    pd = np.empty(nq, dtype=np.float64)
+    gd = np.empty(nq, dtype=np.float64)
+    for i in range(nq):
+        x = qx[i]
+        y = qy[i]
+        best = np.int64(2**62)
+        bj = -1
+        j = 0
+        while j < npath:
+            m = abs(x - px[j]) + abs(y - py[j])
+            if m <= best:  # the last of the nearest
+                best = m
+                bj = j
+                j += 1
+                continue
+            # skip to the first cell that could be as near as ``best`` (strictly decreasing
+            # ``remaining``: a short forward scan)
+            need = float(m - best)
+            rj = remaining[j]
+            j += 1
+            while j < npath and rj - remaining[j] < need:
+                j += 1
+        pd[i] = float(best)
+        gd[i] = float(best) + remaining[bj]
+    return pd, gd
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1064,7 +1137,7 @@ def dwa_plan(path: F64Array, x0: float, y0: float, theta0: float, v: float, w: f
         ly = y_end[r] + hl * math.sin(th_end[r])
         lix[j] = math.floor((lx - origin_x) / res)
         liy[j] = math.floor((ly - origin_y) / res)
-    ahead = path_distances(lix, liy, path_x, path_y, remaining)[1]
+    ahead = path_distances_along(lix, liy, path_x, path_y, remaining)[1]
     best_cost = cost[best] if best >= 0 else -1.0
     j0 = -1
     for j in range(nw):
@@ -1120,6 +1193,7 @@ def warm_up() -> float:
     local_path_cells(path2, 0, 2, 0.0, 0.0, 1.0, 2, 2)
     rollout_trajectory(0.1, 0.1, 2, 3, 1.0, 0.0, 0.0, 0.0)
     path_distances(i1, i1, i1, i1, z64)
+    path_distances_along(i1, i1, i1, i1, z64)
     b2 = np.zeros((2, 2), dtype=np.bool_)
     b2 = roll_window(b2, 1, 0)
     roll_into(b2, b2.copy(), 1, 0)
