@@ -539,3 +539,22 @@ def test_path_distances_along_equals_path_distances() -> None:
         want = kernels.path_distances(qx, qy, cx, cy, bogus)
         assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
     assert n_long > 50
+
+
+def test_cost_at_equals_numpy() -> None:
+    """The compiled ``Costmap.cost_at`` equals the numpy look-up (255 off the grid; NaN and
+    huge coordinates included)."""
+    cm = _maze()
+    rng = np.random.default_rng(17)
+    x = np.concatenate([rng.uniform(-1.0, 6.0, 3000), [np.nan, 1e300, -1e300, 0.0, 5.0]])
+    y = np.concatenate([rng.uniform(-1.0, 5.0, 3000), [1.0, 1.0, 1.0, np.nan, 4.0]])
+    ok = np.isfinite(x) & np.isfinite(y) & (np.abs(x) < 1e6) & (np.abs(y) < 1e6)
+    ix, iy = cm.world_to_cell(x[ok], y[ok])
+    inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
+    want = np.full(ix.shape, 255, dtype=np.uint8)
+    want[inside] = cm.data[iy[inside], ix[inside]]
+    got = cm.cost_at(x, y)
+    assert np.array_equal(got[ok], want)
+    assert (got[~ok] == 255).all()
+    assert np.array_equal(cm.cost_at(x[:5].reshape(5, 1), y[:5].reshape(5, 1)).ravel(),
+                          cm.cost_at(x[:5], y[:5]))

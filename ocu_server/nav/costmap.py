@@ -221,6 +221,12 @@ class Costmap(GridPlacement):
 
     def cost_at(self, x: npt.ArrayLike, y: npt.ArrayLike) -> U8Array:
         """Costs at world points (m); outside the grid = 255 (no information)."""
+        xa = np.asarray(x, dtype=np.float64)
+        ya = np.asarray(y, dtype=np.float64)
+        if xa.ndim == 1 and xa.shape == ya.shape and self.data.flags.c_contiguous:
+            # compiled (the same cells: floor((x - origin) / res), as world_to_cell)
+            return kernels.costs_at(self.data, self.origin_x, self.origin_y, self.resolution,
+                                    np.ascontiguousarray(xa), np.ascontiguousarray(ya))
         ix, iy = self.world_to_cell(x, y)
         inside = (ix >= 0) & (ix < self.width) & (iy >= 0) & (iy < self.height)
         out = np.full(ix.shape, NO_INFORMATION, dtype=np.uint8)

@@ -87,6 +87,11 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
             gq = grow[q]
             if gq >= big:
                 continue
+            if gq == 0 and 0 < q < w - 1 and grow[q - 1] == 0 and grow[q + 1] == 0:
+                # inside a run of obstacle cells: for any other cell one of the run's ends
+                # is nearer, so this parabola is never the lowest (its own cell's 0 is
+                # written below)
+                continue
             a = np.int64(gq) * gq + q * q
             fq2[q] = a
             while k >= 0:
@@ -121,6 +126,8 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
                 val = base + (j - p) * (j - p)
                 orow[j] = val if val < limit else limit
                 j += 1
+        for j in range(w):  # the obstacle cells skipped above
+            orow[j] = 0 if grow[j] == 0 else orow[j]
     return out
 
 
@@ -512,6 +519,20 @@ def compose_window(obstacles: BoolArray, static_lethal: BoolArray, static_unknow
                 le[i, j] = lj
                 un[i, j] = su[si, j + off_x] & (lj ^ np.uint8(1))
     return lethal, unknown
+
+
+@numba.njit(cache=True, nogil=True)
+def costs_at(data: U8Array, origin_x: float, origin_y: float, res: float, xs: F64Array,
+             ys: F64Array) -> U8Array:  # pragma: no cover - compiled
+    """``Costmap.cost_at``: the costs of the cells ``floor((x - origin) / res)`` holding the
+    world points (m), 255 off the grid."""
+    h, w = data.shape
+    out = np.empty(xs.size, dtype=np.uint8)
+    for i in range(xs.size):
+        fx = math.floor((xs[i] - origin_x) / res)
+        fy = math.floor((ys[i] - origin_y) / res)
+        out[i] = data[fy, fx] if 0 <= fx < w and 0 <= fy < h else np.uint8(255)
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -1209,6 +1230,7 @@ def warm_up() -> float:
     path_cells(z64, z64, 0.0, 0.0, 1.0, 2, 2)
     densify(np.array([0.0, 1.0]), np.zeros(2), np.ones(2), 0.5)
     dwa_candidates(0.0, 0.1, 2, -1.0, 0.5, 3, True, 0.4, -0.1)
+    costs_at(np.zeros((2, 2), dtype=np.uint8), 0.0, 0.0, 1.0, z64, z64)
     from ocu_server.nav.planner_kernels import warm_up_global  # planner, laser, particle filter
     warm_up_global()
     return time.perf_counter() - t0
