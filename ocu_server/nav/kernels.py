@@ -736,6 +736,14 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     if win_w >= 0:
         h, w = win_h, win_w
     s_band, s_unsure = _sq_thresholds(res, band_dist, unsure_dist)
+    # outline points lie within ``reach`` cells of their pose: their cells within
+    # ``margin`` of the centre cell
+    reach = 0.0
+    for q in range(coarse_x.size):
+        reach = max(reach, abs(float(coarse_x[q])), abs(float(coarse_y[q])))
+    for q in range(fine_x.size):
+        reach = max(reach, abs(float(fine_x[q])), abs(float(fine_y[q])))
+    margin = math.ceil(reach * math.sqrt(2.0)) + 2
     nr = vs.size
     nl_c = lut_centre.size - 1
     nl_o = lut_outline.size - 1
@@ -858,10 +866,16 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                 cs = np.float32(c_th)
                 sn = np.float32(s_th)
                 smin = 2**31 - 1
+                # far enough inside the window, every outline cell is in it: no bounds tests
+                inner = margin <= ix < w - margin and margin <= iy < h - margin
                 for q in range(coarse_x.size):
                     jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
                     jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
-                    sqq = int(sq[jy + off_y, jx + off_x]) if 0 <= jx < w and 0 <= jy < h else 0
+                    if inner:
+                        sqq = int(sq[jy + off_y, jx + off_x])
+                    else:
+                        sqq = int(sq[jy + off_y, jx + off_x]) \
+                            if 0 <= jx < w and 0 <= jy < h else 0
                     if sqq < smin:
                         smin = sqq
                         if smin == 0:  # nothing is lower
@@ -874,8 +888,11 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                     for q in range(fine_x.size):
                         jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
                         jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
-                        cq = int(data[jy + off_y, jx + off_x]) \
-                            if 0 <= jx < w and 0 <= jy < h else 255
+                        if inner:
+                            cq = int(data[jy + off_y, jx + off_x])
+                        else:
+                            cq = int(data[jy + off_y, jx + off_x]) \
+                                if 0 <= jx < w and 0 <= jy < h else 255
                         if cq > fmax:
                             fmax = cq
                         if cq >= 254:  # lethal or unknown under the outline: a collision
