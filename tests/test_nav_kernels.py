@@ -558,3 +558,14 @@ def test_cost_at_equals_numpy() -> None:
     assert (got[~ok] == 255).all()
     assert np.array_equal(cm.cost_at(x[:5].reshape(5, 1), y[:5].reshape(5, 1)).ravel(),
                           cm.cost_at(x[:5], y[:5]))
+
+
+def test_static_costmap_pickles_without_its_padded_copy() -> None:
+    import pickle
+    cm = _maze()
+    assert cm.window_source(2.0, 2.0, 1.0) is not None and cm._pad is not None
+    back = pickle.loads(pickle.dumps(cm))
+    assert back._pad is None and np.array_equal(back.data, cm.data)
+    a, b = cm.window_source(2.0, 2.0, 1.0), back.window_source(2.0, 2.0, 1.0)
+    assert a is not None and b is not None and (a.off_x, a.off_y) == (b.off_x, b.off_y)
+    assert np.array_equal(a.data, b.data)

@@ -345,6 +345,12 @@ class StaticCostmap(Costmap):
     _pad: tuple[U8Array, F32Array, npt.NDArray[np.int32], int] | None = field(
         default=None, init=False, repr=False)
 
+    def __getstate__(self) -> dict[str, object]:
+        """Pickled without the padded copy (rebuilt on first use: 6 MB for sim_maze)."""
+        state = dict(self.__dict__)
+        state["_pad"] = None
+        return state
+
     def _padded(self, n: int) -> tuple[U8Array, F32Array, npt.NDArray[np.int32], int] | None:
         """The static map's arrays padded by ``n`` cells (255, inf, ``SQ_FAR``: what
         :meth:`Costmap.window` fills in off the map), made on the first call: a local window
