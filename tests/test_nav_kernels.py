@@ -361,3 +361,211 @@ def test_densify_equals_numpy_interp() -> None:
         qx, qy = kernels.densify(s, px, py, step)
         assert np.array_equal(qx, np.interp(q, s, px))
         assert np.array_equal(qy, np.interp(q, s, py))
+
+
+def _same_debug(a: object, b: object) -> None:
+    for f in dataclasses.fields(a):  # type: ignore[arg-type]
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            assert x is not None and y is not None and np.array_equal(x, y), f.name
+        else:
+            assert x == y, f.name
+
+
+_STATE = ("xy_latched", "rotating_to_goal", "escaping", "escape_pose", "prev_xy",
+          "rotating_left", "rotating_right", "stuck_left", "stuck_right")
+
+
+@pytest.mark.parametrize("local", [False, True])
+def test_fused_dwa_plan_equals_reference(local: bool) -> None:
+    """``DwaPlanner.compute`` with the fused kernel (``kernels.dwa_plan`` on a window of the
+    padded static map or on the local costmap) equals the reference Python code
+    (``_plan_reference``: ``costmap.window`` copies, ``local_path``, ``_path_cells``,
+    ``_evaluate``, numpy's rotation rule) in everything it returns and in the planner's
+    state, along random drives (escape, anti-oscillation flags, the path partly outside the
+    window, near the map's edge and off it)."""
+    cm = _maze()
+    world = box_map(5.0, 4.0, [(1.5, 0.0, 1.6, 2.6), (3.0, 1.4, 3.1, 4.0), (2.2, 1.0, 2.5, 1.3),
+                               (0.9, 3.0, 1.0, 3.1)])
+    big = StaticCostmap.from_map(box_map(9.0, 7.0, [(1.5, 0.0, 1.6, 2.6), (3.0, 1.4, 3.1, 4.0),
+                                                    (5.0, 3.0, 5.2, 7.0)]))
+    rng = np.random.default_rng(21)
+    fused, ref = DwaPlanner(), DwaPlanner()
+    ref.fused = False
+    lc = LocalCostmap(CostmapConfig(), cm)
+    states: dict[str, int] = {}
+    n_moves = 0
+    for episode in range(30):
+        fused.reset()
+        ref.reset()
+        src_map = big if episode % 2 else cm
+        pose = Pose2D(float(rng.uniform(-0.5, src_map.width * 0.025 + 0.5)),
+                      float(rng.uniform(-0.5, src_map.height * 0.025 + 0.5)),
+                      float(rng.uniform(-math.pi, math.pi)))
+        k = int(rng.integers(2, 300))
+        gx, gy = rng.uniform(0.3, 4.7), rng.uniform(0.3, 3.7)
+        dx = 2.6 if episode % 5 == 0 else 0.3  # sometimes the path starts outside the window
+        path = np.ascontiguousarray(np.column_stack([np.linspace(pose.x + dx, gx + dx, k),
+                                                     np.linspace(pose.y - 0.2, gy, k)]))
+        v, w = float(rng.uniform(0.0, 0.4)), float(rng.uniform(-0.8, 0.8))
+        for _ in range(12):
+            if local and episode % 2 == 0:
+                src = lc.update(pose, raycast(world, pose), LASER_ANGLES, MOUNT)
+            else:
+                src = src_map
+            a = fused.compute(pose, v, w, path, src, 0.3)
+            b = ref.compute(pose, v, w, path, src, 0.3)
+            assert a[0] == b[0] and a[1] == b[1]
+            _same_debug(a[2], b[2])
+            for name in _STATE:
+                assert getattr(fused, name) == getattr(ref, name), name
+            states[a[2].state] = states.get(a[2].state, 0) + 1
+            cmd = a[0]
+            if a[2].state == "moving":
+                n_moves += 1
+            pose = Pose2D(pose.x + 0.1 * cmd.v * math.cos(pose.theta),
+                          pose.y + 0.1 * cmd.v * math.sin(pose.theta),
+                          pose.theta + 0.1 * cmd.w + float(rng.normal(0.0, 0.05)))
+            v, w = cmd.v, cmd.w
+    assert n_moves > 100 and states.get("no_path", 0) > 0, states
+
+
+def test_window_source_equals_window() -> None:
+    """A window of the padded static map holds exactly the window's copy, inside the map,
+    across its edges and off it (then the copy itself)."""
+    cm = _maze()
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        x, y = float(rng.uniform(-3.0, 8.0)), float(rng.uniform(-3.0, 7.0))
+        size = float(rng.choice([1.0, 2.0, 4.0]))
+        win = cm.window(x, y, size)
+        src = cm.window_source(x, y, size)
+        assert src is not None and win.distance is not None and win.sq_distance is not None
+        sl = (slice(src.off_y, src.off_y + src.height), slice(src.off_x, src.off_x + src.width))
+        assert (src.origin_x, src.origin_y, src.width, src.height) == (
+            win.origin_x, win.origin_y, win.width, win.height)
+        assert np.array_equal(src.data[sl], win.data)
+        assert np.array_equal(src.distance[sl], win.distance)
+        assert np.array_equal(src.sq_distance[sl], win.sq_distance)
+
+
+def test_local_path_span_equals_numpy() -> None:
+    rng = np.random.default_rng(8)
+    fused, ref = DwaPlanner(), DwaPlanner()
+    ref.fused = False
+    for _ in range(500):
+        n = int(rng.integers(0, 60))
+        path = np.ascontiguousarray(rng.uniform(-4.0, 4.0, (n, 2)).cumsum(axis=0) * 0.1)
+        pose = Pose2D(float(rng.uniform(-1, 1)), float(rng.uniform(-1, 1)), 0.0)
+        assert np.array_equal(fused.local_path(pose, path), ref.local_path(pose, path))
+
+
+def test_roll_compose_and_copy_kernels_equal_the_array_versions() -> None:
+    """``roll_into`` equals ``roll_window``, ``compose_into`` equals ``compose_window`` (and
+    reports whether any cell is lethal / unknown), ``inflate_window_known`` equals
+    ``inflate_window``, ``copy_if_changed`` detects every single-cell change (any size)."""
+    rng = np.random.default_rng(9)
+    lut = _cost_table(0.025, 0.21, 0.55, 10.0)
+    for it in range(300):
+        h, w = (int(x) for x in rng.integers(1, 40, 2))
+        ob = rng.random((h, w)) < rng.choice([0.0, 0.05, 0.5])
+        dx, dy = (int(x) for x in rng.integers(-45, 45, 2))
+        if it % 2:
+            dx, dy = dx // 10, dy // 10
+        dst = rng.random((h, w)) < 0.5
+        kernels.roll_into(ob, dst, dx, dy)
+        assert np.array_equal(dst, kernels.roll_window(ob, dx, dy))
+        sh, sw = (int(x) for x in rng.integers(0, 50, 2))
+        sl = rng.random((sh, sw)) < 0.2
+        su = (rng.random((sh, sw)) < 0.3) & ~sl
+        ox, oy = (int(x) for x in rng.integers(-30, 30, 2))
+        use = bool(it % 5)
+        want_l, want_u = kernels.compose_window(ob, sl, su, ox, oy, use)
+        le, un = rng.random((h, w)) < 0.5, rng.random((h, w)) < 0.5
+        any_l, any_u = kernels.compose_into(ob, sl, su, ox, oy, use, le, un)
+        assert np.array_equal(le, want_l) and np.array_equal(un, want_u)
+        assert (any_l, any_u) == (bool(want_l.any()), bool(want_u.any()))
+        got = kernels.inflate_window_known(le, un, lut, 0.025, any_l, any_u)
+        for x, y in zip(got, kernels.inflate_window(le, un, lut, 0.025), strict=True):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+        a = rng.random((h, w)) < 0.5
+        b = a.copy()
+        assert not kernels.copy_if_changed(a, b)
+        b[rng.integers(h), rng.integers(w)] ^= True
+        assert kernels.copy_if_changed(a, b) and np.array_equal(a, b)
+
+
+def test_sq_thresholds_split_the_distances() -> None:
+    """The scoring's integer thresholds on squared cell distances give the same answers as
+    comparing the float32 distances a costmap holds."""
+    for res in (0.025, 0.05, 0.1, 0.0333):
+        for band in (0.0, 0.01, 0.3, 0.3283, 1.7):
+            s_band, s_uns = kernels._sq_thresholds(res, band, band)
+            sq = np.arange(4 * max(s_band, s_uns) + 10)
+            d = (np.sqrt(sq.astype(np.float32)) * np.float32(res)).astype(np.float64)
+            assert np.array_equal(sq < s_band, d < band)
+            assert np.array_equal(sq < s_uns, d <= band)
+
+
+def test_path_distances_along_equals_path_distances() -> None:
+    """The skipping search along the path gives the brute-force distances (the last nearest
+    cell on ties) for paths made by ``path_cells`` (leaving and re-entering the window) and
+    falls back to the brute force for other ``remaining`` lengths."""
+    rng = np.random.default_rng(13)
+    n_long = 0
+    for it in range(400):
+        k = int(rng.integers(1, 40))
+        pts = np.cumsum(rng.normal(0.0, 0.3, (k, 2)), axis=0) + 2.0
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))])
+        px, py = kernels.densify(s, np.ascontiguousarray(pts[:, 0]),
+                                 np.ascontiguousarray(pts[:, 1]), 0.0125) if k > 1 \
+            else (pts[:, 0].copy(), pts[:, 1].copy())
+        cells, remaining = kernels.path_cells(px, py, 0.0, 0.0, 0.025, 160, 160)
+        if cells.shape[0] == 0:
+            continue
+        n_long += int(cells.shape[0] > 100)
+        qx = rng.integers(-20, 180, 300).astype(np.intp)
+        qy = rng.integers(-20, 180, 300).astype(np.intp)
+        if it % 3 == 0:  # queries near the path, as the DWA's end points are
+            pick = rng.integers(0, cells.shape[0], 300)
+            qx = (cells[pick, 0] + rng.integers(-3, 4, 300)).astype(np.intp)
+            qy = (cells[pick, 1] + rng.integers(-3, 4, 300)).astype(np.intp)
+        cx, cy = np.ascontiguousarray(cells[:, 0]), np.ascontiguousarray(cells[:, 1])
+        want = kernels.path_distances(qx, qy, cx, cy, remaining)
+        got = kernels.path_distances_along(qx, qy, cx, cy, remaining)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+        bogus = remaining[::-1].copy()
+        got = kernels.path_distances_along(qx, qy, cx, cy, bogus)
+        want = kernels.path_distances(qx, qy, cx, cy, bogus)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+    assert n_long > 50
+
+
+def test_cost_at_equals_numpy() -> None:
+    """The compiled ``Costmap.cost_at`` equals the numpy look-up (255 off the grid; NaN and
+    huge coordinates included)."""
+    cm = _maze()
+    rng = np.random.default_rng(17)
+    x = np.concatenate([rng.uniform(-1.0, 6.0, 3000), [np.nan, 1e300, -1e300, 0.0, 5.0]])
+    y = np.concatenate([rng.uniform(-1.0, 5.0, 3000), [1.0, 1.0, 1.0, np.nan, 4.0]])
+    ok = np.isfinite(x) & np.isfinite(y) & (np.abs(x) < 1e6) & (np.abs(y) < 1e6)
+    ix, iy = cm.world_to_cell(x[ok], y[ok])
+    inside = (ix >= 0) & (ix < cm.width) & (iy >= 0) & (iy < cm.height)
+    want = np.full(ix.shape, 255, dtype=np.uint8)
+    want[inside] = cm.data[iy[inside], ix[inside]]
+    got = cm.cost_at(x, y)
+    assert np.array_equal(got[ok], want)
+    assert (got[~ok] == 255).all()
+    assert np.array_equal(cm.cost_at(x[:5].reshape(5, 1), y[:5].reshape(5, 1)).ravel(),
+                          cm.cost_at(x[:5], y[:5]))
+
+
+def test_static_costmap_pickles_without_its_padded_copy() -> None:
+    import pickle
+    cm = _maze()
+    assert cm.window_source(2.0, 2.0, 1.0) is not None and cm._pad is not None
+    back = pickle.loads(pickle.dumps(cm))
+    assert back._pad is None and np.array_equal(back.data, cm.data)
+    a, b = cm.window_source(2.0, 2.0, 1.0), back.window_source(2.0, 2.0, 1.0)
+    assert a is not None and b is not None and (a.off_x, a.off_y) == (b.off_x, b.off_y)
+    assert np.array_equal(a.data, b.data)
