@@ -1,8 +1,8 @@
 """Profile of a whole sim_maze trial (pyinstrument, statistical): % of the run per function.
 
 Run: ``PYTHONPATH=$PWD .venv/bin/python benchmarks/profile_nav.py [--case autonomy|human|study]
-[--condition HI|MI|RI] [--seed N] [--top K] [--non-nav] [--html out.html]``. Prints a Markdown
-table of the functions with the largest *self* time (time spent in the function's own code,
+[--condition HI|MI|RI] [--seed N] [--top K] [--non-nav] [--warm] [--html out.html]``. Prints a
+Markdown table of the functions with the largest *self* time (time spent in the function's own code,
 numpy calls inside it included) and their *total* time (self + callees), both as % of the
 profiled run, plus the run's CPU time.
 
@@ -135,6 +135,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--html", type=Path, default=None)
+    ap.add_argument("--warm", action="store_true",
+                    help="run the trial once before the profiled run (leaves out one-off "
+                    "imports and first calls, as in a batch worker's later trials)")
     a = ap.parse_args()
     try:  # load (or compile) the compiled kernels outside the profile
         from ocu_server.nav import kernels
@@ -143,6 +146,8 @@ def main() -> None:
         planner_kernels.warm_up_global()
     except ImportError:  # the code before issue 13 had none
         pass
+    if a.warm:
+        run(a.case, a.seed, a.condition)
     prof = Profiler(interval=0.0005)
     c0 = time.process_time()
     prof.start()

@@ -241,7 +241,9 @@ def test_compiled_dijkstra_equals_skimage_mcp() -> None:
         gp.traversal = gp._traversal(gp.grid)
         rc = (int(rng.integers(h)), int(rng.integers(w)))
         gp.traversal[rc] = 1.0
-        pot, tb = gp._dijkstra(rc)
+        field = gp._dijkstra(rc, True)
+        field.settle()
+        pot, tb = field.potential, field.tb
         ref_pot, ref_tb = gp._dijkstra_skimage(rc)
         assert pot.tobytes() == ref_pot.tobytes()
         assert np.array_equal(tb, ref_tb)
@@ -249,9 +251,104 @@ def test_compiled_dijkstra_equals_skimage_mcp() -> None:
     gp = GlobalPlanner(StaticCostmap.from_map(arena.static_map))
     for gx, gy in _free_points(gp, rng, 6):
         rc = gp._cell(gx, gy)
-        pot, tb = gp._dijkstra(rc)
+        field = gp._dijkstra(rc, True)
+        field.settle()
         ref_pot, ref_tb = gp._dijkstra_skimage(rc)
-        assert pot.tobytes() == ref_pot.tobytes() and np.array_equal(tb, ref_tb)
+        assert field.potential.tobytes() == ref_pot.tobytes()
+        assert np.array_equal(field.tb, ref_tb)
+
+
+def test_lazy_dijkstra_settles_cells_exactly_as_the_full_run() -> None:
+    """Run until a cell is settled, resume for others in any order: every settled cell has
+    the full run's cost and predecessor, so does every cell on its traceback; the queue left
+    over finishes to the full field."""
+    rng = np.random.default_rng(4)
+    arena = load_arena("sim_maze")
+    maze = GlobalPlanner(StaticCostmap.from_map(arena.static_map))
+    cases = [(maze, maze._cell(gx, gy)) for gx, gy in _free_points(maze, rng, 4)]
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(2, 40, 2))
+        gp = GlobalPlanner(StaticCostmap.from_map(box_map(1.0, 1.0, [])))
+        gp.grid = rng.choice(np.array([0, 0, 0, 1, 30, 60, 200, 253, 254, 255], dtype=np.uint8),
+                             size=(h, w))
+        gp.traversal = gp._traversal(gp.grid)
+        rc = (int(rng.integers(h)), int(rng.integers(w)))
+        gp.traversal[rc] = 1.0
+        cases.append((gp, rc))
+    for gp, rc in cases:
+        h, w = gp.grid.shape
+        ref_cum, ref_tb = planner_kernels.dijkstra(gp.traversal, rc[0] * w + rc[1],
+                                                   *global_planner._MOVES)
+        field = gp._dijkstra(rc, True)
+        cum, tb = field.potential.reshape(-1), field.tb
+        step = global_planner._MOVES[0] * w + global_planner._MOVES[1]
+        for target in rng.integers(0, h * w, 12):
+            field.settle(int(target))
+            settled = np.isfinite(cum)
+            assert np.array_equal(cum[settled], ref_cum[settled])
+            assert np.array_equal(tb[settled], ref_tb[settled])
+            if np.isfinite(ref_cum[target]):
+                assert settled[target]
+                c = int(target)
+                while tb[c] >= 0:  # the traceback runs over settled cells only
+                    c -= int(step[tb[c]])
+                    assert settled[c]
+            elif not field.complete:
+                raise AssertionError("an unreachable target must finish the field")
+        field.settle()
+        assert field.complete
+        assert cum.tobytes() == ref_cum.tobytes() and np.array_equal(tb, ref_tb)
+
+
+def test_field_derived_from_a_checkpoint_equals_the_full_run() -> None:
+    """A field on the static grid combined with a window, started from the static field's
+    checkpoint before the first pop that reads a changed cost, equals a fresh run on the
+    combined grid (cost and predecessor of every cell); also when the static field is only
+    partly settled, when the window covers the goal, and when it changes nothing."""
+    arena = load_arena("sim_maze")
+    cm = StaticCostmap.from_map(arena.static_map)
+    rng = np.random.default_rng(8)
+    gp = GlobalPlanner(cm)
+    moves = global_planner._MOVES
+    derived_from_checkpoint = 0
+    for gx, gy in _free_points(gp, rng, 3):
+        gp.overlay(None, recompute=False)
+        assert gp.set_goal(gx, gy)
+        base = gp._field
+        assert base is not None and base.checkpoints is not None
+        for sx, sy in _free_points(gp, rng, 8):
+            base.settle(gp._cell(sx, sy)[0] * gp.grid.shape[1] + gp._cell(sx, sy)[1])
+            n = int(rng.integers(20, 170))
+            ix = round((sx - cm.origin_x) / cm.resolution) - n // 2
+            iy = round((sy - cm.origin_y) / cm.resolution) - n // 2
+            data = cm.data[max(iy, 0):iy + n, max(ix, 0):ix + n].copy()
+            blob = rng.random(data.shape) < 0.02
+            data[blob] = rng.choice(np.array([120, 253, 254], dtype=np.uint8), int(blob.sum()))
+            window = Costmap(data, cm.resolution, cm.origin_x + max(ix, 0) * cm.resolution,
+                             cm.origin_y + max(iy, 0) * cm.resolution)
+            gp.overlay(window, recompute=False)
+            rc = gp._cell(gx, gy)
+            if not np.isfinite(gp.traversal[rc]):
+                continue
+            code = rc[0] * gp.grid.shape[1] + rc[1]
+            field = base.derived(gp.traversal, code)
+            derived_from_checkpoint += field.start_pop > 0
+            field.settle()
+            ref_cum, ref_tb = planner_kernels.dijkstra(gp.traversal, code, *moves)
+            assert field.potential.tobytes() == ref_cum.tobytes()
+            assert np.array_equal(field.tb, ref_tb)
+            gp.overlay(None, recompute=False)
+    assert derived_from_checkpoint > 5
+
+
+def test_traversal_table_equals_the_formula() -> None:
+    rng = np.random.default_rng(2)
+    for allow_unknown in (False, True):
+        gp = GlobalPlanner(StaticCostmap.from_map(box_map(1.0, 1.0, [])),
+                           global_planner.GlobalPlannerConfig(allow_unknown=allow_unknown))
+        grid = rng.integers(0, 256, (50, 70)).astype(np.uint8)
+        grid[0, :] = np.arange(70).astype(np.uint8) + 200
+        assert gp._traversal(grid).tobytes() == gp._traversal_numpy(grid).tobytes()
 
 
 def test_compiled_overlay_equals_numpy() -> None:

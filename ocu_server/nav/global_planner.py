@@ -34,6 +34,9 @@ FIELD_CACHE = 4
 function of them, so :meth:`GlobalPlanner.set_goal` re-uses it instead of re-running Dijkstra
 (an obstacle re-plan falling back to the static map, the same local obstacles seen again)."""
 
+PARTIAL_CACHE = 2
+"""Of those, at most this many unfinished (lazily computed) fields, the most recent."""
+
 def _moves() -> tuple[IntArray, IntArray, F64Array]:
     """skimage MCP's 8-connected moves (row, col offsets, in its order) and their lengths."""
     offsets = np.asarray(MCP_Geometric(np.ones((3, 3)), fully_connected=True).offsets,
@@ -44,6 +47,96 @@ def _moves() -> tuple[IntArray, IntArray, F64Array]:
 
 
 _MOVES = _moves()
+
+
+_State = tuple[F64Array, IntArray, IntArray, F64Array, IntArray, IntArray, F64Array, IntArray]
+"""(cum, tb, pop_step, val, ref, cross, tree, st): see :func:`planner_kernels.dijkstra_start`."""
+
+CHECKPOINT_POPS = 1024
+"""Pops between two checkpoints of a field on the static grid (see :class:`_Field`)."""
+
+
+class _Field:
+    """A cost-to-go field computed lazily: Dijkstra from the goal runs only until the cells
+    asked for are settled (:meth:`settle`), and resumes from there on the next request
+    (:func:`planner_kernels.dijkstra_resume`); the settled cells hold exactly what one full run
+    gives them. ``potential`` (2-D view) and ``tb`` are being filled until it is complete.
+
+    A field on the static grid (``checkpoints``) records, every ``CHECKPOINT_POPS`` pops, its
+    queue (a few hundred slots) and the pop at which each cell was settled (``pop_step``). A
+    field on the static grid combined with a local window (:meth:`derived`) starts from the
+    last checkpoint before the first pop that reads a changed cell's cost: up to there the two
+    runs make exactly the same pops (the algorithm reads nothing else), so it skips the part
+    of Dijkstra that is the same on both grids (the cells nearer the goal than the window)."""
+
+    __slots__ = ("_trav", "_work", "checkpoints", "pop_step", "potential", "start_pop", "tb")
+
+    def __init__(self, traversal: F64Array, goal: int, checkpoints: bool,
+                 state: _State | None = None) -> None:
+        h, w = traversal.shape
+        self._trav = np.ascontiguousarray(traversal)
+        if state is None:
+            state = planner_kernels.dijkstra_start(h * w, goal)
+        cum, tb, pop_step, val, ref, cross, tree, st = state
+        self.potential: F64Array = cum.reshape(h, w)
+        self.tb: IntArray = tb
+        self.pop_step: IntArray = pop_step
+        self._work: tuple[F64Array, IntArray, IntArray, F64Array, IntArray] | None = (
+            val, ref, cross, tree, st)
+        self.start_pop = int(st[2])
+        """Pops this field's own run did not make (taken over from a checkpoint)."""
+        self.checkpoints: list[tuple[int, int, F64Array, IntArray, IntArray]] | None = (
+            [] if checkpoints else None)
+
+    @property
+    def complete(self) -> bool:
+        return self._work is None
+
+    def settle(self, code: int = -1) -> None:
+        """Run until flat cell ``code`` is settled (or unreachable); -1: the whole field."""
+        work = self._work
+        if work is None or (code >= 0 and self.potential.flat[code] != np.inf):
+            return
+        val, ref, cross, tree, st = work
+        cum = self.potential.reshape(-1)
+        cps = self.checkpoints
+        while True:
+            stop = -1 if cps is None else (int(st[2]) // CHECKPOINT_POPS + 1) * CHECKPOINT_POPS
+            done = planner_kernels.dijkstra_resume(
+                self._trav, _MOVES[0], _MOVES[1], _MOVES[2], cum, self.tb, self.pop_step, val,
+                ref, cross, tree, st, code, stop)
+            if done:
+                self._work = None  # complete: drop the queue
+                self.potential.setflags(write=False)
+                self.tb.setflags(write=False)
+                return
+            if cps is not None and int(st[2]) == stop:
+                count = int(st[1])
+                q = ref[:count].copy()
+                cps.append((stop, int(st[0]), val[:count].copy(), q, self.tb[q]))
+            if code >= 0 and cum[code] != np.inf:
+                return
+
+    def derived(self, traversal: F64Array, goal: int) -> _Field:
+        """The field of the same goal on ``traversal`` (this field's costs changed at some
+        cells), started from this field's last checkpoint before the first pop that reads a
+        changed cost."""
+        assert self.checkpoints is not None
+        h, w = traversal.shape
+        changed = np.flatnonzero(traversal.ravel() != self._trav.ravel())
+        first = planner_kernels.first_read(changed, self.pop_step, h, w)
+        cp = None
+        for c in self.checkpoints:
+            if c[0] > first:
+                break
+            cp = c
+        if cp is None:
+            return _Field(traversal, goal, checkpoints=False)
+        k, cap, qval, qref, qtb = cp
+        state = planner_kernels.dijkstra_restore(self.potential.reshape(-1), self.tb,
+                                                 self.pop_step, k, cap, qval, qref, qtb)
+        return _Field(traversal, goal, checkpoints=False, state=state)
+
 
 _CHECK = False  # tests: cross-check the compiled shortcuts against the numpy reference
 
@@ -93,9 +186,16 @@ class GlobalPlanner:
         self.base_grid = data
         self.grid = data
         self.origin_x, self.origin_y = costmap.origin_x, costmap.origin_y
+        # navfn cost of each of the 256 cell values (the same formula element by element)
+        self._trav_table = self._traversal_numpy(np.arange(256, dtype=np.uint8))
         self.traversal = self._traversal(data)
         self._potential: F64Array | None = None
-        self._fields: dict[tuple[tuple[int, int], bytes], tuple[F64Array, IntArray]] = {}
+        self._field: _Field | None = None
+        self._base_bytes = self.base_grid.tobytes()
+        # fields on the static grid (by goal cell) and on the static grid combined with a
+        # window (by goal cell and grid), each most recently used last
+        self._base_fields: dict[tuple[int, int], _Field] = {}
+        self._fields: dict[tuple[tuple[int, int], bytes], _Field] = {}
         self.field_computations = 0
         """Dijkstra runs so far (the rest of the set_goal calls re-used a cached field)."""
         self._cache: tuple[F64Array, IntArray, IntArray] | None = None
@@ -112,7 +212,16 @@ class GlobalPlanner:
         self.reason = "no goal"
 
     def _traversal(self, grid: npt.NDArray[np.uint8]) -> F64Array:
-        """navfn cell costs (free = 1) of a planning grid; inf = impassable."""
+        """navfn cell costs (free = 1) of a planning grid; inf = impassable: a look-up of
+        each cell's value in the table of :meth:`_traversal_numpy` (the same per-cell
+        arithmetic, so the same bits; ~10x faster on the 291 x 235 planning grid)."""
+        out: F64Array = self._trav_table.take(grid)
+        if _CHECK:
+            assert out.tobytes() == self._traversal_numpy(grid).tobytes()
+        return out
+
+    def _traversal_numpy(self, grid: npt.NDArray[np.uint8]) -> F64Array:
+        """The reference of :meth:`_traversal`: the navfn formula on the whole grid."""
         cfg = self.config
         trav = 1.0 + cfg.cost_factor * grid.astype(np.float64) / cfg.neutral_cost
         blocked = grid >= INSCRIBED
@@ -190,6 +299,7 @@ class GlobalPlanner:
         """Compute the cost-to-go field to goal (x, y) (m). False (see :attr:`reason`) if the
         goal is off the map or in an obstacle."""
         self._potential, self.goal, self._goal_cell = None, None, None
+        self._field = None
         self._cache = None
         self._trace_codes, self._junction = np.empty(0, dtype=np.intp), -1
         rc = self._cell(x, y)
@@ -203,35 +313,45 @@ class GlobalPlanner:
                                and self.grid[rc] != NO_INFORMATION else "goal in unknown space")
                 return False
             rc = alt
-        key = (rc, self.grid.tobytes())
-        field = self._fields.pop(key, None)
+        grid_bytes = self._base_bytes if self.grid is self.base_grid else self.grid.tobytes()
+        on_base = grid_bytes == self._base_bytes
+        cache: dict[object, _Field] = (self._base_fields if on_base  # type: ignore[assignment]
+                                       else self._fields)
+        key: object = rc if on_base else (rc, grid_bytes)
+        field = cache.pop(key, None)
         if field is None:
-            field = self._dijkstra(rc)
+            field = self._dijkstra(rc, on_base)
             self.field_computations += 1
-        self._fields[key] = field  # most recently used last
-        while len(self._fields) > FIELD_CACHE:
-            self._fields.pop(next(iter(self._fields)))
-        self._potential, self._tb = field
+        cache[key] = field  # most recently used last
+        while len(cache) > FIELD_CACHE:
+            cache.pop(next(iter(cache)))
+        partial = [k for k, f in cache.items() if not f.complete]
+        for k in partial[:-PARTIAL_CACHE]:  # an unfinished field holds its queue (~5 MB)
+            del cache[k]
+        self._field = field
+        self._potential, self._tb = field.potential, field.tb
         self._trace_pos = np.full(self._tb.shape[0], -1, dtype=np.intp)
         self.goal, self._goal_cell = (x, y), rc
         self.reason = "ok"
         return True
 
-    def _dijkstra(self, rc: tuple[int, int]) -> tuple[F64Array, IntArray]:
-        """(cost-to-go, predecessor move index per flat cell: -1 at the goal, -2 unreached) to
-        goal cell ``rc`` on the current traversal costs: skimage's ``MCP_Geometric`` (8-
-        connected) computation, compiled (:func:`planner_kernels.dijkstra`, bit-identical to
-        :meth:`_dijkstra_skimage`)."""
-        h, w = self.grid.shape
-        cum, tb = planner_kernels.dijkstra(np.ascontiguousarray(self.traversal),
-                                           rc[0] * w + rc[1], _MOVES[0], _MOVES[1], _MOVES[2])
-        potential: F64Array = cum.reshape(h, w)
+    def _dijkstra(self, rc: tuple[int, int], on_base: bool) -> _Field:
+        """The cost-to-go field (potential; predecessor move index per flat cell: -1 at the
+        goal, -2 unreached) to goal cell ``rc`` on the current traversal costs: skimage's
+        ``MCP_Geometric`` (8-connected) computation, compiled and lazy (:class:`_Field`: it
+        settles only the cells asked for; bit-identical to :meth:`_dijkstra_skimage` there).
+        On an overlay it starts from the static grid's field of the same goal cell if there
+        is one (:meth:`_Field.derived`)."""
+        code = rc[0] * self.grid.shape[1] + rc[1]
+        base = None if on_base else self._base_fields.get(rc)
+        field = (base.derived(self.traversal, code) if base is not None
+                 else _Field(self.traversal, code, checkpoints=on_base))
         if _CHECK:
+            field.settle()
             ref_pot, ref_tb = self._dijkstra_skimage(rc)
-            assert ref_pot.tobytes() == potential.tobytes() and np.array_equal(ref_tb, tb)
-        potential.setflags(write=False)
-        tb.setflags(write=False)
-        return potential, tb
+            assert ref_pot.tobytes() == field.potential.tobytes()
+            assert np.array_equal(ref_tb, field.tb)
+        return field
 
     def _dijkstra_skimage(self, rc: tuple[int, int]) -> tuple[F64Array, IntArray]:
         """The reference of :meth:`_dijkstra`: ``skimage.graph.MCP_Geometric``."""
@@ -243,7 +363,10 @@ class GlobalPlanner:
 
     @property
     def potential(self) -> F64Array | None:
-        """Cost-to-go (planning-grid cells of free-space cost) per cell; inf = unreachable."""
+        """Cost-to-go (planning-grid cells of free-space cost) per cell; inf = unreachable
+        (the whole field: completes a lazily computed one)."""
+        if self._field is not None:
+            self._field.settle()
         return self._potential
 
     def reachable(self, x: float, y: float) -> bool:
@@ -258,12 +381,16 @@ class GlobalPlanner:
         if not self._inside(rc):
             self.reason = "start outside the map"
             return None
+        if self._field is not None:
+            self._field.settle(rc[0] * self.grid.shape[1] + rc[1])
         if np.isfinite(self._potential[rc]):
             return rc
         if self.grid[rc] == LETHAL:
             self.reason = "start in an obstacle"
             return None
-        alt = self._nearest(rc, np.isfinite(self._potential), self.config.start_escape_radius)
+        pot = self.potential  # the whole field (the start is unreachable: it is complete)
+        assert pot is not None
+        alt = self._nearest(rc, np.isfinite(pot), self.config.start_escape_radius)
         if alt is None:
             self.reason = "no path from the start to the goal"
         return alt

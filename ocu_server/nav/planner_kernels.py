@@ -189,50 +189,138 @@ def _tree_build(tree: F64Array, val: F64Array, cap: int, count: int) -> None:  #
         tree[k] = a if a < b else b
 
 
+NOT_POPPED = np.iinfo(np.intp).max
+"""``pop_step`` of a cell not settled (yet)."""
+
+
 @numba.njit(cache=True, nogil=True)
-def dijkstra(trav: F64Array, goal: int, dr: IntArray, dc: IntArray, length: F64Array
-             ) -> tuple[F64Array, IntArray]:  # pragma: no cover - compiled
-    """Cost-to-go from flat cell ``goal`` over the 2-D traversal costs ``trav`` (inf or < 0 =
-    impassable), the same computation as ``skimage.graph.MCP_Geometric(trav).find_costs``
-    step for step, so the same potential and predecessors bit for bit (tested against it):
-
-    - moves ``(dr[i], dc[i])`` of length ``length[i]`` in skimage's offset order, edge cost
-      ``length * 0.5 * (cost_from + cost_to)`` added to the popped cumulative cost;
-    - skimage's heap semantics: slots in push order, the pop takes the *first* slot holding
-      the minimum (its tournament tree descends left on ties), the last slot moves into the
-      popped one; a queued cell's value is lowered in place only if strictly lower, and only
-      then does its predecessor change. (Here a min-tree over the slots, resized by powers of
-      two as the queue grows and shrinks; the slot order, hence every tie, is the same.)
-
-    Returns (cumulative cost per flat cell, inf if unreached; predecessor move index per cell:
-    -1 at the goal, -2 if unreached). Hand-written: skimage's MCP spends ~1.2 ms of its
-    ~5.4 ms per field in Python-level set-up on the 291 x 235 planning grid."""
-    h, w = trav.shape
-    n = h * w
-    cum = np.full(n, np.inf)
-    tb = np.full(n, -2, dtype=np.intp)
-    flat = trav.ravel()
-    val = np.empty(n)
-    ref = np.empty(n, dtype=np.intp)
-    cross = np.full(n, -1, dtype=np.intp)
+def _max_cap(n: int) -> int:  # pragma: no cover - compiled
     max_cap = 128
     while max_cap < n:
         max_cap *= 2
-    tree = np.empty(2 * max_cap)
+    return max_cap
+
+
+@numba.njit(cache=True, nogil=True)
+def dijkstra_start(n: int, goal: int) -> tuple[F64Array, IntArray, IntArray, F64Array,
+                                               IntArray, IntArray, F64Array, IntArray
+                                               ]:  # pragma: no cover - compiled
+    """The state of :func:`dijkstra_resume` for ``n`` flat cells with only ``goal`` queued:
+    (cum, tb, pop_step, val, ref, cross, tree, st) where ``cum``/``tb`` are the results being
+    filled, ``pop_step[c]`` the number of pops before ``c`` was settled (``NOT_POPPED``),
+    ``val``/``ref`` the queue slots (value, cell), ``cross[c]`` the slot of a queued cell (-1),
+    ``tree`` the min-tree over the slots and ``st`` = [tree leaf count, queued, pops so far].
+    """
+    cum = np.full(n, np.inf)
+    tb = np.full(n, -2, dtype=np.intp)
+    pop_step = np.full(n, NOT_POPPED, dtype=np.intp)
+    val = np.empty(n)
+    ref = np.empty(n, dtype=np.intp)
+    cross = np.full(n, -1, dtype=np.intp)
+    tree = np.empty(2 * _max_cap(n))
     cap = 128
-    count = 0
-    _tree_build(tree, val, cap, count)
-    # push the goal (cost 0)
+    _tree_build(tree, val, cap, 0)
     tb[goal] = -1
     val[0] = 0.0
     ref[0] = goal
     cross[goal] = 0
-    count = 1
     tree[cap] = 0.0
     _tree_fix(tree, cap)
+    st = np.empty(3, dtype=np.intp)
+    st[0] = cap
+    st[1] = 1
+    st[2] = 0
+    return cum, tb, pop_step, val, ref, cross, tree, st
+
+
+@numba.njit(cache=True, nogil=True)
+def dijkstra_restore(cum0: F64Array, tb0: IntArray, pop0: IntArray, k: int, cap: int,
+                     qval: F64Array, qref: IntArray, qtb: IntArray
+                     ) -> tuple[F64Array, IntArray, IntArray, F64Array, IntArray, IntArray,
+                                F64Array, IntArray]:  # pragma: no cover - compiled
+    """:func:`dijkstra_start`'s state as it was after ``k`` pops of the run that settled
+    ``cum0``/``tb0``/``pop0``, from that run's checkpoint at ``k`` (the tree's leaf count
+    ``cap``, the queue slots' values ``qval``, cells ``qref`` and their predecessors ``qtb``
+    then): the cells settled before pop ``k`` with their final values, the queue as it was
+    (the min-tree is a function of the slots and ``cap``)."""
+    n = cum0.shape[0]
+    cum = np.full(n, np.inf)
+    tb = np.full(n, -2, dtype=np.intp)
+    pop_step = np.full(n, NOT_POPPED, dtype=np.intp)
+    for c in range(n):
+        if pop0[c] < k:
+            cum[c] = cum0[c]
+            tb[c] = tb0[c]
+            pop_step[c] = pop0[c]
+    val = np.empty(n)
+    ref = np.empty(n, dtype=np.intp)
+    cross = np.full(n, -1, dtype=np.intp)
+    count = qval.shape[0]
+    for p in range(count):
+        val[p] = qval[p]
+        ref[p] = qref[p]
+        cross[qref[p]] = p
+        tb[qref[p]] = qtb[p]
+    tree = np.empty(2 * _max_cap(n))
+    _tree_build(tree, val, cap, count)
+    st = np.empty(3, dtype=np.intp)
+    st[0] = cap
+    st[1] = count
+    st[2] = k
+    return cum, tb, pop_step, val, ref, cross, tree, st
+
+
+@numba.njit(cache=True, nogil=True)
+def first_read(changed: IntArray, pop_step: IntArray, h: int, w: int
+               ) -> int:  # pragma: no cover - compiled
+    """The earliest pop (of the run that filled ``pop_step``) that reads the traversal cost
+    of a cell in ``changed`` (flat codes): a cell's cost is read when it is popped and when a
+    neighbour is popped before it, so the minimum ``pop_step`` over the changed cells and
+    their 8 neighbours (``NOT_POPPED`` if none of them is settled yet). A run on costs that
+    differ only at ``changed`` makes exactly the same pops before that one."""
+    best = NOT_POPPED
+    for q in range(changed.shape[0]):
+        c = changed[q]
+        r = c // w
+        col = c - r * w
+        for dr in range(-1, 2):
+            rr = r + dr
+            if rr < 0 or rr >= h:
+                continue
+            for dc in range(-1, 2):
+                cc = col + dc
+                if cc < 0 or cc >= w:
+                    continue
+                v = pop_step[rr * w + cc]
+                if v < best:
+                    best = v
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def dijkstra_resume(trav: F64Array, dr: IntArray, dc: IntArray, length: F64Array,
+                    cum: F64Array, tb: IntArray, pop_step: IntArray, val: F64Array,
+                    ref: IntArray, cross: IntArray, tree: F64Array, st: IntArray,
+                    target: int, stop_at: int) -> bool:  # pragma: no cover - compiled
+    """Continue the Dijkstra of :func:`dijkstra_start`'s state until flat cell ``target`` is
+    settled (popped: its ``cum`` and ``tb`` are final; ``target`` < 0: never), or ``stop_at``
+    pops have been made in all (< 0: no limit), or the queue is empty. Returns True when the
+    queue is empty (the field is complete).
+
+    A cell's cost and predecessor are final when it is popped, and every cell on its
+    traceback was popped before it (positive edge costs), so stopping here and resuming later
+    pops the same cells in the same order as one uninterrupted run: the settled part of the
+    field is bit-identical to :func:`dijkstra`'s."""
+    h, w = trav.shape
+    flat = trav.ravel()
+    cap = st[0]
+    count = st[1]
+    pops = st[2]
     nmoves = dr.shape[0]
-    for _ in range(n):
-        if count == 0:
+    while count > 0:
+        if target >= 0 and cum[target] != np.inf:
+            break
+        if stop_at >= 0 and pops >= stop_at:
             break
         # pop: first slot with the minimum value
         k = 1
@@ -256,6 +344,8 @@ def dijkstra(trav: F64Array, goal: int, dr: IntArray, dc: IntArray, length: F64A
             tree[cap + last] = np.inf
             _tree_fix(tree, cap + last)
         cum[index] = cumcost
+        pop_step[index] = pops
+        pops += 1
         r = index // w
         c = index - r * w
         cost = flat[index]
@@ -291,6 +381,34 @@ def dijkstra(trav: F64Array, goal: int, dr: IntArray, dc: IntArray, length: F64A
             _tree_fix(tree, cap + count)
             count += 1
             tb[new] = i
+    st[0] = cap
+    st[1] = count
+    st[2] = pops
+    done: bool = count == 0
+    return done
+
+
+@numba.njit(cache=True, nogil=True)
+def dijkstra(trav: F64Array, goal: int, dr: IntArray, dc: IntArray, length: F64Array
+             ) -> tuple[F64Array, IntArray]:  # pragma: no cover - compiled
+    """Cost-to-go from flat cell ``goal`` over the 2-D traversal costs ``trav`` (inf or < 0 =
+    impassable), the same computation as ``skimage.graph.MCP_Geometric(trav).find_costs``
+    step for step, so the same potential and predecessors bit for bit (tested against it):
+
+    - moves ``(dr[i], dc[i])`` of length ``length[i]`` in skimage's offset order, edge cost
+      ``length * 0.5 * (cost_from + cost_to)`` added to the popped cumulative cost;
+    - skimage's heap semantics: slots in push order, the pop takes the *first* slot holding
+      the minimum (its tournament tree descends left on ties), the last slot moves into the
+      popped one; a queued cell's value is lowered in place only if strictly lower, and only
+      then does its predecessor change. (Here a min-tree over the slots, resized by powers of
+      two as the queue grows and shrinks; the slot order, hence every tie, is the same.)
+
+    Returns (cumulative cost per flat cell, inf if unreached; predecessor move index per cell:
+    -1 at the goal, -2 if unreached). Hand-written: skimage's MCP spends ~1.2 ms of its
+    ~5.4 ms per field in Python-level set-up on the 291 x 235 planning grid. The whole run
+    of :func:`dijkstra_start` + :func:`dijkstra_resume` (which the planner uses lazily)."""
+    cum, tb, pop, val, ref, cross, tree, st = dijkstra_start(trav.shape[0] * trav.shape[1], goal)
+    dijkstra_resume(trav, dr, dc, length, cum, tb, pop, val, ref, cross, tree, st, -1, -1)
     return cum, tb
 
 
@@ -298,14 +416,21 @@ def warm_up() -> float:
     """Compile (or load from the cache) every kernel here; returns the seconds it took."""
     t0 = time.perf_counter()
     pos = np.full(4, -1, dtype=np.intp)
-    traceback(np.array([-1, 0, 0, 0], dtype=np.intp), np.array([1], dtype=np.intp), 1,
-              np.empty(0, dtype=np.intp), pos)
+    tb = np.array([-1, 0, 0, 0], dtype=np.intp)
+    traceback(tb, np.array([1], dtype=np.intp), 1, np.empty(0, dtype=np.intp), pos)
+    tb.setflags(write=False)  # a finished field's predecessors are read-only
+    traceback(tb, np.array([1], dtype=np.intp), 1, np.empty(0, dtype=np.intp), pos)
     pts = np.array([[0.5, 0.5], [1.5, 0.5], [1.5, 1.5]])
     shortcut_anchors(pts, np.zeros((2, 2), dtype=np.uint8), 0.0, 0.0, 1.0,
                      np.arange(1, 3, dtype=np.intp), 0.7)
     one = np.ones(1, dtype=np.intp)
     overlay_max(np.zeros((2, 2), dtype=np.uint8), np.ones((2, 2), dtype=np.uint8), -1, 0, 2)
     dijkstra(np.ones((2, 2)), 0, one, one, np.ones(1))
+    cum, tb2, pop, val, ref, cross, tree, st = dijkstra_start(4, 0)
+    dijkstra_resume(np.ones((2, 2)), one, one, np.ones(1), cum, tb2, pop, val, ref, cross, tree,
+                    st, 3, -1)
+    dijkstra_restore(cum, tb2, pop, 1, 128, val[:1].copy(), ref[:1].copy(), tb2[:1].copy())
+    first_read(np.zeros(1, dtype=np.intp), pop, 2, 2)
     return time.perf_counter() - t0
 
 
