@@ -41,6 +41,7 @@ import numpy.typing as npt
 from ocu_server.arena import Arena
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
 from ocu_server.intent.availability import OperatorStateSample
+from ocu_server.operators import kernels
 from ocu_server.operators.base import route_goal, same_goal
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.perception import Planners, PrivateMap, path_length
@@ -125,6 +126,7 @@ class HumanOperator:
         streams = rng.spawn(7)
         (self._rng_steer, self._rng_task, self._rng_switch, self._rng_notice,
          self._rng_comply, self._rng_explore, self._rng_spont) = streams
+        kernels.warm_up()
         tp = params.teleop
         self.private_map = PrivateMap(arena.static_map, tp.view_range_m, tp.view_half_angle_rad,
                                       tp.confirm_scans)
@@ -162,6 +164,7 @@ class HumanOperator:
         self._handback_wait = 0.0
         self._unmapped_cache: tuple[ScanSnapshot, tuple[F64Array, F64Array] | None] | None = None
         self._clearance_cache: tuple[F64Array, int, object, float] | None = None
+        self._offsets_cache: tuple[tuple[float, int], F64Array] | None = None
 
     # -- the Operator protocol ---------------------------------------------------------------
     def act(self, state: TrialState, events: list[Event]) -> OperatorInput:
@@ -558,14 +561,16 @@ class HumanOperator:
         if path is None or len(path) == 0:
             px, py = target.x, target.y
         else:
-            d = np.hypot(path[:, 0] - pose.x, path[:, 1] - pose.y)
-            i0 = int(np.argmin(d))
+            # the nearest path point, then the first at the look-ahead distance beyond it
+            # (compiled: the same hypot and the same first-index rules as np.argmin and
+            # np.nonzero; the numpy form is ``_pursuit_numpy``)
+            i0 = kernels.nearest_index(path, pose.x, pose.y)
             # in tight places the person aims closer and drives slower (no corner cutting)
             clearance = self._near_clearance(path, i0)
             lookahead = min(tp.lookahead_m, max(_MIN_LOOKAHEAD_M, clearance - 0.1))
             v_cap = speed * min(1.0, max(0.35, (clearance - _HALF_WIDTH_M + 0.07) / 0.15))
-            ahead = np.nonzero(d[i0:] >= lookahead)[0]
-            px, py = path[i0 + int(ahead[0])] if len(ahead) else path[-1]
+            k = kernels.first_at_least(path, pose.x, pose.y, i0, lookahead)
+            px, py = path[k] if k >= 0 else path[-1]
         alpha = wrap_angle(math.atan2(py - pose.y, px - pose.x) - pose.theta)
         if abs(alpha) > tp.turn_in_place_rad:
             # turning on the spot, easing off as the heading comes round (the person sees the
@@ -591,10 +596,29 @@ class HumanOperator:
         c = self._clearance_cache
         if c is not None and c[0] is path and c[1] == i0 and c[2] is costmap:
             return c[3]
-        near = path[i0:i0 + _TIGHT_LOOK_PTS]
-        clearance = float(np.min(self.planners.clearance_at(near[:, 0], near[:, 1])))
+        dist = costmap.distance
+        if dist is None:
+            clearance = math.inf
+        else:  # compiled Planners.clearance_at + np.min (``_near_clearance_numpy``)
+            clearance = kernels.min_clearance(dist, costmap.origin_x, costmap.origin_y,
+                                              costmap.resolution, path, i0, _TIGHT_LOOK_PTS)
         self._clearance_cache = (path, i0, costmap, clearance)
         return clearance
+
+    def _near_clearance_numpy(self, path: F64Array, i0: int) -> float:
+        """The numpy reference of :meth:`_near_clearance` (uncached)."""
+        near = path[i0:i0 + _TIGHT_LOOK_PTS]
+        return float(np.min(self.planners.clearance_at(near[:, 0], near[:, 1])))
+
+    @staticmethod
+    def _pursuit_numpy(path: F64Array, x: float, y: float, lookahead: float
+                       ) -> tuple[int, int]:
+        """The numpy reference of the nearest / look-ahead indices in :meth:`_steer`
+        (look-ahead -1 if no point is that far)."""
+        d = np.hypot(path[:, 0] - x, path[:, 1] - y)
+        i0 = int(np.argmin(d))
+        ahead = np.nonzero(d[i0:] >= lookahead)[0]
+        return i0, (i0 + int(ahead[0]) if len(ahead) else -1)
 
     def _caution(self, seen: TrialState, caution: float, stop: float) -> tuple[float, float]:
         """What the person does about unmapped things close ahead (seen in the camera; the scan
@@ -636,14 +660,34 @@ class HumanOperator:
             return cached[1]
         r = scan.ranges
         lp = scan.laser_pose
-        a = lp.theta + scan.angle_min + scan.angle_increment * np.arange(r.shape[0])
+        a = lp.theta + scan.angle_min + self._beam_offsets(scan.angle_increment, r.shape[0])
         # scan points in the world; only what the map does not show (the person knows the
-        # walls and plans around them)
-        wx, wy = lp.x + r * np.cos(a), lp.y + r * np.sin(a)
-        keep = self.private_map.unmapped(wx, wy) & (r < scan.range_max - 1e-6)
-        pts = (wx[keep], wy[keep]) if keep.any() else None
+        # walls and plans around them): compiled, ``_unmapped_points_numpy`` the reference
+        pm = self.private_map
+        sm = pm.static_map
+        wx, wy = kernels.unmapped_points(r, np.cos(a), np.sin(a), lp.x, lp.y,
+                                         scan.range_max - 1e-6, pm.clearance, sm.origin_x,
+                                         sm.origin_y, sm.resolution, pm.wall_margin)
+        pts = (wx, wy) if wx.shape[0] else None
         self._unmapped_cache = (scan, pts)
         return pts
+
+    def _beam_offsets(self, increment: float, n: int) -> F64Array:
+        """``increment * arange(n)`` (rad), kept per (increment, n)."""
+        cached = self._offsets_cache
+        if cached is None or cached[0] != (increment, n):
+            offsets = np.asarray(increment * np.arange(n), dtype=np.float64)
+            cached = self._offsets_cache = ((increment, n), offsets)
+        return cached[1]
+
+    def _unmapped_points_numpy(self, scan: ScanSnapshot) -> tuple[F64Array, F64Array] | None:
+        """The numpy reference of :meth:`_unmapped_points` (uncached)."""
+        r = scan.ranges
+        lp = scan.laser_pose
+        a = lp.theta + scan.angle_min + scan.angle_increment * np.arange(r.shape[0])
+        wx, wy = lp.x + r * np.cos(a), lp.y + r * np.sin(a)
+        keep = self.private_map.unmapped(wx, wy) & (r < scan.range_max - 1e-6)
+        return (wx[keep], wy[keep]) if keep.any() else None
 
     # -- exploration -------------------------------------------------------------------------
     def _maybe_start_detour(self, state: TrialState, goal: Pose2D, dt: float) -> None:

@@ -20,9 +20,11 @@ from scipy.ndimage import distance_transform_edt
 from ocu_server.arena.occupancy import OCCUPIED, OccupancyMap
 from ocu_server.nav.costmap import StaticCostmap
 from ocu_server.nav.global_planner import GlobalPlanner
+from ocu_server.operators import kernels
 from ocu_server.trial.types import ScanSnapshot
 
 F64Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 
 _WALL_MARGIN_M = 0.15  # points this close to a mapped wall are the wall, not a new obstacle
 
@@ -41,6 +43,9 @@ class PrivateMap:
         free = static_map.data == 0
         # distance (m) of each free cell to the nearest non-free cell of the static map
         self._clearance = distance_transform_edt(free) * static_map.resolution
+        self.clearance: F64Array = np.ascontiguousarray(self._clearance)
+        """Distance (m) of each cell to the nearest non-free cell of the static map."""
+        self.wall_margin = _WALL_MARGIN_M
         self._hits = np.zeros(static_map.data.shape, dtype=np.int16)
         self._last_scan_t = -math.inf
         self.marked_cells = 0
@@ -61,15 +66,14 @@ class PrivateMap:
             return False
         lp = scan.laser_pose
         a = lp.theta + angles[keep]
-        x = lp.x + r[keep] * np.cos(a)
-        y = lp.y + r[keep] * np.sin(a)
-        ix, iy = self.static_map.world_to_cell(x, y)
-        ok = self.static_map.in_bounds(ix, iy)
-        ix, iy = ix[ok], iy[ok]
-        new = self._clearance[iy, ix] > _WALL_MARGIN_M
-        if not new.any():
+        sm = self.static_map
+        # compiled: the cells of the points on the map away from walls (``_new_cells_numpy``)
+        codes = kernels.new_obstacle_cells(r[keep], np.cos(a), np.sin(a), lp.x, lp.y,
+                                           self.clearance, sm.origin_x, sm.origin_y,
+                                           sm.resolution, _WALL_MARGIN_M)
+        if codes.shape[0] == 0:
             return False
-        flat = np.unique(iy[new] * self.static_map.width + ix[new])
+        flat = np.unique(codes)
         hits = self._hits.reshape(-1)
         hits[flat] += 1
         seen = flat[hits[flat] >= self.confirm_scans]
@@ -81,6 +85,18 @@ class PrivateMap:
         self.marked_cells += int(fresh.size)
         return True
 
+    def _new_cells_numpy(self, r: F64Array, a: F64Array, lx: float, ly: float) -> IntArray:
+        """The numpy reference of :func:`kernels.new_obstacle_cells` (then ``np.unique``): the
+        cells of the points at ranges ``r``, world angles ``a`` from (lx, ly), on the map and
+        away from its walls."""
+        x = lx + r * np.cos(a)
+        y = ly + r * np.sin(a)
+        ix, iy = self.static_map.world_to_cell(x, y)
+        ok = self.static_map.in_bounds(ix, iy)
+        ix, iy = ix[ok], iy[ok]
+        new = self._clearance[iy, ix] > _WALL_MARGIN_M
+        flat: IntArray = np.unique(iy[new] * self.static_map.width + ix[new])
+        return flat
 
     def _beams(self, angle_min: float, increment: float, n: int
                ) -> tuple[F64Array, npt.NDArray[np.bool_]]:
