@@ -366,3 +366,80 @@ def test_compiled_overlay_equals_numpy() -> None:
         gp.overlay(window, recompute=False)
         assert np.array_equal(gp.grid, gp._overlay_numpy(window))
         assert np.array_equal(gp.traversal, gp._traversal(gp._overlay_numpy(window)))
+
+
+def test_navigator_path_tests_equal_numpy() -> None:
+    """The compiled path-blocked and deviation tests of the Navigator equal their numpy forms
+    along a driven route, at the robot's pose and around it, with obstacles marked on the
+    local window (so that both answers occur)."""
+    from ocu_server.nav.costmap import INSCRIBED, LETHAL
+    from ocu_server.trial import Trial, TrialConfig
+    from ocu_server.trial.runner import make_operator
+
+    arena = load_arena("sim_maze")
+    trial = Trial(arena, TrialConfig(mode="autonomy", switcher="none", max_time_s=25.0), seed=0)
+    op = make_operator("waypoints", arena, 0)
+    rng = np.random.default_rng(6)
+    nav = trial.autonomy
+    answers = {True: 0, False: 0}
+    events: list = []  # type: ignore[type-arg]
+    while not trial.ended:
+        events = trial.step(op.act(trial.snapshot(), events))
+        if trial.tick % 6 or nav.path is None or nav.local is None:
+            continue
+        cm = nav.local.costmap
+        saved = cm.data.copy()
+        marks = rng.random(cm.data.shape) < 0.002
+        cm.data[marks] = rng.choice(np.array([INSCRIBED, LETHAL, 100], dtype=np.uint8),
+                                    int(marks.sum()))
+        for _ in range(4):
+            p = trial.body.state.pose
+            pose = Pose2D(p.x + float(rng.normal(0, 0.3)), p.y + float(rng.normal(0, 0.3)),
+                          p.theta)
+            nav._blocked_t = -math.inf
+            got = nav._path_blocked(trial.t, pose)
+            assert got == nav._path_blocked_numpy(pose)
+            answers[got] += 1
+            d2 = (nav.path[:, 0] - pose.x) ** 2 + (nav.path[:, 1] - pose.y) ** 2
+            dev = float(rng.choice([0.05, 0.2, float(np.sqrt(d2.min()))]))
+            nav.config.replan_min_deviation = dev
+            assert nav._deviated(pose) == bool(d2.min() > dev * dev)
+        nav.config.replan_min_deviation = 0.0
+        cm.data[...] = saved
+    assert answers[True] > 20 and answers[False] > 20
+
+
+def test_reused_buffers_give_the_plans_of_a_fresh_planner() -> None:
+    """A planner cycling through goals and obstacle windows (its lazy fields released, their
+    arrays re-used, fields derived from checkpoints) plans exactly as a new planner would."""
+    arena = load_arena("sim_maze")
+    cm = StaticCostmap.from_map(arena.static_map)
+    gp = GlobalPlanner(cm)
+    rng = np.random.default_rng(11)
+    goals = _free_points(gp, rng, 3)
+    starts = _free_points(gp, rng, 30)
+    n = 0
+    for i, (sx, sy) in enumerate(starts):
+        gx, gy = goals[(i // 3) % len(goals)]  # each goal: static grid, then 2 windows
+        window = None
+        if i % 3:
+            k = int(rng.integers(40, 160))
+            ix = round((sx - cm.origin_x) / cm.resolution) - k // 2
+            iy = round((sy - cm.origin_y) / cm.resolution) - k // 2
+            data = cm.data[max(iy, 0):iy + k, max(ix, 0):ix + k].copy()
+            blob = rng.random(data.shape) < 0.01
+            data[blob] = 254
+            window = Costmap(data, cm.resolution, cm.origin_x + max(ix, 0) * cm.resolution,
+                             cm.origin_y + max(iy, 0) * cm.resolution)
+        gp.overlay(window, recompute=False)
+        ok = gp.set_goal(gx, gy)
+        fresh = GlobalPlanner(cm)
+        fresh.overlay(window, recompute=False)
+        assert ok == fresh.set_goal(gx, gy)
+        if ok:
+            a, b = gp.plan(sx, sy), fresh.plan(sx, sy)
+            assert (a is None) == (b is None)
+            if a is not None and b is not None:
+                assert a.tobytes() == b.tobytes()
+                n += 1
+    assert n > 15

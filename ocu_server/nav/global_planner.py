@@ -56,6 +56,52 @@ CHECKPOINT_POPS = 1024
 """Pops between two checkpoints of a field on the static grid (see :class:`_Field`)."""
 
 
+class _Buffers:
+    """Re-used arrays of the lazy fields of one planner (``n`` cells): a field's queue
+    (``val``, ``ref``, ``cross``, ``tree``) comes back when it is complete, its predecessors
+    and pop steps when it leaves the cache. Allocating them afresh (~4 MB per field) cost
+    ~1 ms per obstacle re-plan in first-touch page faults. ``cum`` (the potential, which
+    callers may keep) is always new."""
+
+    KEEP = 3
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._queues: list[tuple[F64Array, IntArray, IntArray, F64Array]] = []
+        self._results: list[tuple[IntArray, IntArray]] = []
+
+    def state(self, n: int) -> _State:
+        """A fresh state for ``n`` cells as :func:`planner_kernels.dijkstra_init` takes it."""
+        if n != self.n:  # (a grid of another size: tests)
+            self.n, self._queues, self._results = n, [], []
+        cum = np.full(n, np.inf)
+        if self._results:
+            tb, pop = self._results.pop()
+            tb.setflags(write=True)
+            tb.fill(-2)
+            pop.fill(planner_kernels.NOT_POPPED)
+        else:
+            tb = np.full(n, -2, dtype=np.intp)
+            pop = np.full(n, planner_kernels.NOT_POPPED, dtype=np.intp)
+        if self._queues:
+            val, ref, cross, tree = self._queues.pop()
+        else:
+            val, ref = np.empty(n), np.empty(n, dtype=np.intp)
+            cross = np.full(n, -1, dtype=np.intp)
+            tree = np.empty(2 * planner_kernels.max_cap(n))
+        return cum, tb, pop, val, ref, cross, tree, np.zeros(3, dtype=np.intp)
+
+    def give_queue(self, val: F64Array, ref: IntArray, cross: IntArray, tree: F64Array,
+                   count: int) -> None:
+        cross[ref[:count]] = -1  # the cells still queued (none once complete)
+        if len(self._queues) < self.KEEP:
+            self._queues.append((val, ref, cross, tree))
+
+    def give_results(self, tb: IntArray, pop: IntArray) -> None:
+        if len(self._results) < self.KEEP:
+            self._results.append((tb, pop))
+
+
 class _Field:
     """A cost-to-go field computed lazily: Dijkstra from the goal runs only until the cells
     asked for are settled (:meth:`settle`), and resumes from there on the next request
@@ -69,15 +115,23 @@ class _Field:
     runs make exactly the same pops (the algorithm reads nothing else), so it skips the part
     of Dijkstra that is the same on both grids (the cells nearer the goal than the window)."""
 
-    __slots__ = ("_trav", "_work", "checkpoints", "pop_step", "potential", "start_pop", "tb")
+    __slots__ = ("_buffers", "_trav", "_work", "checkpoints", "pop_step", "potential",
+                 "start_pop", "tb")
 
-    def __init__(self, traversal: F64Array, goal: int, checkpoints: bool,
-                 state: _State | None = None) -> None:
+    def __init__(self, traversal: F64Array, goal: int, checkpoints: bool, buffers: _Buffers,
+                 restore_from: tuple[_Field, tuple[int, int, F64Array, IntArray, IntArray]]
+                 | None = None) -> None:
         h, w = traversal.shape
         self._trav = np.ascontiguousarray(traversal)
-        if state is None:
-            state = planner_kernels.dijkstra_start(h * w, goal)
-        cum, tb, pop_step, val, ref, cross, tree, st = state
+        self._buffers = buffers
+        cum, tb, pop_step, val, ref, cross, tree, st = buffers.state(h * w)
+        if restore_from is None:
+            planner_kernels.dijkstra_init(tb, val, ref, cross, tree, st, goal)
+        else:
+            base, (k, cap, qval, qref, qtb) = restore_from
+            planner_kernels.dijkstra_restore(cum, tb, pop_step, val, ref, cross, tree, st,
+                                             base.potential.reshape(-1), base.tb,
+                                             base.pop_step, k, cap, qval, qref, qtb)
         self.potential: F64Array = cum.reshape(h, w)
         self.tb: IntArray = tb
         self.pop_step: IntArray = pop_step
@@ -91,6 +145,15 @@ class _Field:
     @property
     def complete(self) -> bool:
         return self._work is None
+
+    def release(self) -> None:
+        """The field leaves its planner's cache: its arrays (not ``potential``) are re-used."""
+        work = self._work
+        if work is not None:
+            val, ref, cross, tree, st = work
+            self._buffers.give_queue(val, ref, cross, tree, int(st[1]))
+            self._work = None
+        self._buffers.give_results(self.tb, self.pop_step)
 
     def settle(self, code: int = -1) -> None:
         """Run until flat cell ``code`` is settled (or unreachable); -1: the whole field."""
@@ -106,7 +169,8 @@ class _Field:
                 self._trav, _MOVES[0], _MOVES[1], _MOVES[2], cum, self.tb, self.pop_step, val,
                 ref, cross, tree, st, code, stop)
             if done:
-                self._work = None  # complete: drop the queue
+                self._work = None  # complete: the queue goes back to the planner
+                self._buffers.give_queue(val, ref, cross, tree, 0)
                 self.potential.setflags(write=False)
                 self.tb.setflags(write=False)
                 return
@@ -130,12 +194,8 @@ class _Field:
             if c[0] > first:
                 break
             cp = c
-        if cp is None:
-            return _Field(traversal, goal, checkpoints=False)
-        k, cap, qval, qref, qtb = cp
-        state = planner_kernels.dijkstra_restore(self.potential.reshape(-1), self.tb,
-                                                 self.pop_step, k, cap, qval, qref, qtb)
-        return _Field(traversal, goal, checkpoints=False, state=state)
+        return _Field(traversal, goal, False, self._buffers,
+                      None if cp is None else (self, cp))
 
 
 _CHECK = False  # tests: cross-check the compiled shortcuts against the numpy reference
@@ -191,6 +251,7 @@ class GlobalPlanner:
         self.traversal = self._traversal(data)
         self._potential: F64Array | None = None
         self._field: _Field | None = None
+        self._buffers = _Buffers(data.size)
         self._base_bytes = self.base_grid.tobytes()
         # fields on the static grid (by goal cell) and on the static grid combined with a
         # window (by goal cell and grid), each most recently used last
@@ -324,10 +385,10 @@ class GlobalPlanner:
             self.field_computations += 1
         cache[key] = field  # most recently used last
         while len(cache) > FIELD_CACHE:
-            cache.pop(next(iter(cache)))
+            cache.pop(next(iter(cache))).release()
         partial = [k for k, f in cache.items() if not f.complete]
         for k in partial[:-PARTIAL_CACHE]:  # an unfinished field holds its queue (~5 MB)
-            del cache[k]
+            cache.pop(k).release()
         self._field = field
         self._potential, self._tb = field.potential, field.tb
         self._trace_pos = np.full(self._tb.shape[0], -1, dtype=np.intp)
@@ -345,7 +406,7 @@ class GlobalPlanner:
         code = rc[0] * self.grid.shape[1] + rc[1]
         base = None if on_base else self._base_fields.get(rc)
         field = (base.derived(self.traversal, code) if base is not None
-                 else _Field(self.traversal, code, checkpoints=on_base))
+                 else _Field(self.traversal, code, on_base, self._buffers))
         if _CHECK:
             field.settle()
             ref_pot, ref_tb = self._dijkstra_skimage(rc)

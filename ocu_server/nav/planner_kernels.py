@@ -194,11 +194,31 @@ NOT_POPPED = np.iinfo(np.intp).max
 
 
 @numba.njit(cache=True, nogil=True)
-def _max_cap(n: int) -> int:  # pragma: no cover - compiled
-    max_cap = 128
-    while max_cap < n:
-        max_cap *= 2
-    return max_cap
+def max_cap(n: int) -> int:  # pragma: no cover - compiled
+    """Leaves of the largest min-tree a queue over ``n`` cells needs (a power of 2, >= 128)."""
+    cap = 128
+    while cap < n:
+        cap *= 2
+    return cap
+
+
+@numba.njit(cache=True, nogil=True)
+def dijkstra_init(tb: IntArray, val: F64Array, ref: IntArray, cross: IntArray, tree: F64Array,
+                  st: IntArray, goal: int) -> None:  # pragma: no cover - compiled
+    """Queue ``goal`` (cost 0) on a fresh state of :func:`dijkstra_resume` (``cum`` all inf,
+    ``tb`` all -2, ``pop_step`` all ``NOT_POPPED``, ``cross`` all -1: the caller's; ``val``,
+    ``ref`` and ``tree`` may hold anything): ``st`` = [tree leaf count, queued, pops]."""
+    cap = 128
+    _tree_build(tree, val, cap, 0)
+    tb[goal] = -1
+    val[0] = 0.0
+    ref[0] = goal
+    cross[goal] = 0
+    tree[cap] = 0.0
+    _tree_fix(tree, cap)
+    st[0] = cap
+    st[1] = 1
+    st[2] = 0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -217,57 +237,39 @@ def dijkstra_start(n: int, goal: int) -> tuple[F64Array, IntArray, IntArray, F64
     val = np.empty(n)
     ref = np.empty(n, dtype=np.intp)
     cross = np.full(n, -1, dtype=np.intp)
-    tree = np.empty(2 * _max_cap(n))
-    cap = 128
-    _tree_build(tree, val, cap, 0)
-    tb[goal] = -1
-    val[0] = 0.0
-    ref[0] = goal
-    cross[goal] = 0
-    tree[cap] = 0.0
-    _tree_fix(tree, cap)
+    tree = np.empty(2 * max_cap(n))
     st = np.empty(3, dtype=np.intp)
-    st[0] = cap
-    st[1] = 1
-    st[2] = 0
+    dijkstra_init(tb, val, ref, cross, tree, st, goal)
     return cum, tb, pop_step, val, ref, cross, tree, st
 
 
 @numba.njit(cache=True, nogil=True)
-def dijkstra_restore(cum0: F64Array, tb0: IntArray, pop0: IntArray, k: int, cap: int,
+def dijkstra_restore(cum: F64Array, tb: IntArray, pop_step: IntArray, val: F64Array,
+                     ref: IntArray, cross: IntArray, tree: F64Array, st: IntArray,
+                     cum0: F64Array, tb0: IntArray, pop0: IntArray, k: int, cap: int,
                      qval: F64Array, qref: IntArray, qtb: IntArray
-                     ) -> tuple[F64Array, IntArray, IntArray, F64Array, IntArray, IntArray,
-                                F64Array, IntArray]:  # pragma: no cover - compiled
-    """:func:`dijkstra_start`'s state as it was after ``k`` pops of the run that settled
-    ``cum0``/``tb0``/``pop0``, from that run's checkpoint at ``k`` (the tree's leaf count
-    ``cap``, the queue slots' values ``qval``, cells ``qref`` and their predecessors ``qtb``
-    then): the cells settled before pop ``k`` with their final values, the queue as it was
-    (the min-tree is a function of the slots and ``cap``)."""
+                     ) -> None:  # pragma: no cover - compiled
+    """Set a fresh state (as :func:`dijkstra_init` takes it) to the state after ``k`` pops of
+    the run that settled ``cum0``/``tb0``/``pop0``, from that run's checkpoint at ``k`` (the
+    tree's leaf count ``cap``, the queue slots' values ``qval``, cells ``qref`` and their
+    predecessors ``qtb`` then): the cells settled before pop ``k`` with their final values,
+    the queue as it was (the min-tree is a function of the slots and ``cap``)."""
     n = cum0.shape[0]
-    cum = np.full(n, np.inf)
-    tb = np.full(n, -2, dtype=np.intp)
-    pop_step = np.full(n, NOT_POPPED, dtype=np.intp)
     for c in range(n):
         if pop0[c] < k:
             cum[c] = cum0[c]
             tb[c] = tb0[c]
             pop_step[c] = pop0[c]
-    val = np.empty(n)
-    ref = np.empty(n, dtype=np.intp)
-    cross = np.full(n, -1, dtype=np.intp)
     count = qval.shape[0]
     for p in range(count):
         val[p] = qval[p]
         ref[p] = qref[p]
         cross[qref[p]] = p
         tb[qref[p]] = qtb[p]
-    tree = np.empty(2 * _max_cap(n))
     _tree_build(tree, val, cap, count)
-    st = np.empty(3, dtype=np.intp)
     st[0] = cap
     st[1] = count
     st[2] = k
-    return cum, tb, pop_step, val, ref, cross, tree, st
 
 
 @numba.njit(cache=True, nogil=True)
@@ -412,6 +414,64 @@ def dijkstra(trav: F64Array, goal: int, dr: IntArray, dc: IntArray, length: F64A
     return cum, tb
 
 
+@numba.njit(cache=True, nogil=True)
+def min_sq_distance_above(path: F64Array, x: float, y: float,
+                          limit: float) -> bool:  # pragma: no cover - compiled
+    """``((path[:, 0] - x) ** 2 + (path[:, 1] - y) ** 2).min() > limit`` (False if any
+    squared distance is NaN, as ``np.min`` propagates it); at least one point."""
+    best = math.inf
+    for k in range(path.shape[0]):
+        dx = path[k, 0] - x
+        dy = path[k, 1] - y
+        d2 = dx * dx + dy * dy
+        if d2 != d2:
+            return False
+        if d2 < best:
+            best = d2
+    return best > limit
+
+
+@numba.njit(cache=True, nogil=True)
+def local_path_blocked(path: F64Array, x: float, y: float, prune2: float, half2: float,
+                       r_circ: float, data: U8Array, ox: float, oy: float, res: float
+                       ) -> bool:  # pragma: no cover - compiled
+    """``Navigator._path_blocked_numpy``'s test: the local path of ``DwaPlanner.local_path``
+    (from the first point within ``sqrt(prune2)`` of (x, y), or the first point, the run of
+    points within ``sqrt(half2)`` that starts at the first such point) has a point farther
+    than ``r_circ`` from (x, y) whose cell in ``data`` (255 off the grid) is inscribed (253)
+    or lethal (254)."""
+    n = path.shape[0]
+    if n == 0:
+        return False
+    start = 0
+    for k in range(n):
+        dx = path[k, 0] - x
+        dy = path[k, 1] - y
+        if dx * dx + dy * dy < prune2:
+            start = k
+            break
+    h, w = data.shape
+    inside_run = False
+    for k in range(start, n):
+        dx = path[k, 0] - x
+        dy = path[k, 1] - y
+        if dx * dx + dy * dy <= half2:
+            inside_run = True
+        elif inside_run:
+            break
+        else:
+            continue
+        if not math.hypot(path[k, 0] - x, path[k, 1] - y) > r_circ:
+            continue
+        ix = math.floor((path[k, 0] - ox) / res)
+        iy = math.floor((path[k, 1] - oy) / res)
+        if 0 <= ix < w and 0 <= iy < h:
+            c = data[iy, ix]
+            if c == 253 or c == 254:
+                return True
+    return False
+
+
 def warm_up() -> float:
     """Compile (or load from the cache) every kernel here; returns the seconds it took."""
     t0 = time.perf_counter()
@@ -429,8 +489,14 @@ def warm_up() -> float:
     cum, tb2, pop, val, ref, cross, tree, st = dijkstra_start(4, 0)
     dijkstra_resume(np.ones((2, 2)), one, one, np.ones(1), cum, tb2, pop, val, ref, cross, tree,
                     st, 3, -1)
-    dijkstra_restore(cum, tb2, pop, 1, 128, val[:1].copy(), ref[:1].copy(), tb2[:1].copy())
+    fresh = dijkstra_start(4, 1)
+    dijkstra_restore(*fresh, cum, tb2, pop, 1, 128, val[:1].copy(), ref[:1].copy(),
+                     tb2[:1].copy())
+    dijkstra_init(fresh[1], fresh[3], fresh[4], fresh[5], fresh[6], fresh[7], 0)
     first_read(np.zeros(1, dtype=np.intp), pop, 2, 2)
+    min_sq_distance_above(pts, 0.0, 0.0, 1.0)
+    local_path_blocked(pts, 0.0, 0.0, 1.0, 4.0, 0.3, np.zeros((2, 2), dtype=np.uint8), 0.0, 0.0,
+                       1.0)
     return time.perf_counter() - t0
 
 
