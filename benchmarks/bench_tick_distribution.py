@@ -5,7 +5,8 @@ Runs the whole sim_maze autonomy route (waypoint operator, AMCL, seed 0 unless `
 headless and times each ``Trial.step`` (wall ``perf_counter``, s -> ms), then prints p50 / p90 /
 p99 / p99.9 / max, the ticks over ``--over`` ms with their events, and the garbage
 collections seen (generation, longest pause). Usage:
-``PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_tick_distribution.py [--over 8]``.
+``PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_tick_distribution.py [--over 8]
+[--clock wall|cpu] [--list N]``.
 """
 
 from __future__ import annotations
@@ -29,7 +30,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--over", type=float, default=8.0, help="list ticks over this (ms)")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="time each step by the wall clock (what a neighbour waits) or by "
+                    "this thread's CPU time (robust on a loaded machine)")
+    ap.add_argument("--list", type=int, default=30, help="list at most this many heavy ticks")
     a = ap.parse_args()
+    clock = time.perf_counter if a.clock == "wall" else time.thread_time
     kernels.warm_up()
     arena = load_arena("sim_maze")
     trial = Trial(arena, TrialConfig(mode="autonomy"), seed=a.seed)
@@ -49,19 +55,20 @@ def main() -> None:
     heavy: list[tuple[int, float, list[str]]] = []
     while not trial.ended:
         inp = operator.act(trial.snapshot(), events)
-        t0 = time.perf_counter()
+        t0 = clock()
         events = trial.step(inp)
-        ms = (time.perf_counter() - t0) * 1e3
+        ms = (clock() - t0) * 1e3
         work.append(ms)
         if ms > a.over:
             heavy.append((trial.tick, round(ms, 1), [e.type for e in events][:4]))
     gc.callbacks.remove(on_gc)
     w = np.asarray(work)
     p50, p90, p99, p999 = np.percentile(w, [50, 90, 99, 99.9])
-    print(f"{len(w)} ticks ({trial.t:.1f} s simulated): work p50 {p50:.2f}  p90 {p90:.2f}  "
-          f"p99 {p99:.2f}  p99.9 {p999:.2f}  max {w.max():.1f} ms")
+    print(f"{len(w)} ticks ({trial.t:.1f} s simulated, {a.clock} clock): work p50 {p50:.2f}  "
+          f"p90 {p90:.2f}  p99 {p99:.2f}  p99.9 {p999:.2f}  max {w.max():.1f} ms "
+          f"(first tick {w[0]:.1f}, max after it {w[1:].max():.1f}); total {w.sum() / 1e3:.2f} s")
     print(f"ticks over {a.over:g} ms: {len(heavy)}")
-    for tick, ms, types in heavy[:30]:
+    for tick, ms, types in heavy[:a.list]:
         print(f"  tick {tick:6d}  {ms:6.1f} ms  {', '.join(types)}")
     gens = collections.Counter(g for g, _ in pauses)
     longest = max((d for _, d in pauses), default=0.0) * 1e3

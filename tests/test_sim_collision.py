@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
+from ocu_server.arena import load_arena
 from ocu_server.geometry import Pose2D, Twist2D
-from ocu_server.sim.collision import Body, CollisionWorld
+from ocu_server.sim.collision import CONTACT_MARGIN_M, Body, CollisionWorld
 from ocu_server.sim.kinematics import DiffDrive, RobotState
 from ocu_server.sim.synthetic import empty_map, fill_rect, maze_map
 
@@ -136,3 +137,25 @@ def test_spawned_overlapping_does_not_move_and_counts() -> None:
         body.step(Twist2D(-0.4, 0.0), 0.05)
     assert not cw.footprint_collides(body.state.pose)
     assert body.collisions == 1
+
+
+def test_two_disc_broad_phase_changes_no_penetration() -> None:
+    """The two-disc broad phase only skips narrow phases that return exactly 0: poses all over
+    sim_maze (near and touching walls), margins 0 and the contact margin."""
+    world = load_arena("sim_maze").world
+    cw = CollisionWorld(world)
+    ref = CollisionWorld(world)
+    ref._discs_clear = lambda pose, margin: False  # type: ignore[method-assign]
+    rng = np.random.default_rng(0)
+    skipped = 0
+    for _ in range(20000):
+        pose = Pose2D(float(rng.uniform(world.origin_x, world.origin_x + world.width
+                                        * world.resolution)),
+                      float(rng.uniform(world.origin_y, world.origin_y + world.height
+                                        * world.resolution)),
+                      float(rng.uniform(-math.pi, math.pi)))
+        for margin in (0.0, CONTACT_MARGIN_M):
+            assert cw.penetration(pose, margin) == ref.penetration(pose, margin)
+            skipped += cw._discs_clear(pose, margin) and cw.clearance(pose) <= (
+                cw.radius + margin + math.sqrt(2.0) * world.resolution)
+    assert skipped > 500

@@ -25,6 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D, Twist2D, wrap_angle
+from ocu_server.nav import planner_kernels
 from ocu_server.nav.costmap import (
     INSCRIBED,
     LETHAL,
@@ -261,8 +262,12 @@ class Navigator:
         dev = self.config.replan_min_deviation
         if dev <= 0.0 or self.path is None:
             return True
-        d2 = (self.path[:, 0] - pose.x) ** 2 + (self.path[:, 1] - pose.y) ** 2
-        return bool(d2.min() > dev * dev)
+        if self.path.shape[0] == 0 or self.path.dtype != np.float64:
+            d2 = (self.path[:, 0] - pose.x) ** 2 + (self.path[:, 1] - pose.y) ** 2
+            return bool(d2.min() > dev * dev)
+        # compiled: the same squared distances and NaN rule as the numpy form above
+        return bool(planner_kernels.min_sq_distance_above(np.ascontiguousarray(self.path), pose.x,
+                                                          pose.y, dev * dev))
 
     def _path_blocked(self, t: float, pose: Pose2D) -> bool:
         """Whether the path runs into an inscribed/lethal local-costmap cell (beyond the
@@ -271,6 +276,19 @@ class Navigator:
         if (self.local is None or not cfg.replan_around_obstacles or self.path is None
                 or t - self._blocked_t < cfg.blocked_replan_interval - 1e-9):
             return False
+        cm = self.local.costmap
+        if self.path.dtype != np.float64 or cm.data.dtype != np.uint8:
+            return self._path_blocked_numpy(pose)
+        dwa = self.dwa.config
+        # compiled (the same local path, distances and cell look-ups as the numpy form)
+        return bool(planner_kernels.local_path_blocked(
+            np.ascontiguousarray(self.path), pose.x, pose.y, dwa.prune_distance ** 2,
+            (dwa.window_size / 2.0) ** 2, self.dwa.r_circ, np.ascontiguousarray(cm.data),
+            cm.origin_x, cm.origin_y, cm.resolution))
+
+    def _path_blocked_numpy(self, pose: Pose2D) -> bool:
+        """The numpy reference of :meth:`_path_blocked`'s test (without its rate limit)."""
+        assert self.local is not None and self.path is not None
         pts = self.dwa.local_path(pose, self.path)
         d = np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y)
         pts = pts[d > self.dwa.r_circ]

@@ -24,6 +24,10 @@ FloatArray = npt.NDArray[np.float64]
 CONTACT_MARGIN_M = 0.01
 """Footprint inflation (m) within which the robot counts as touching an obstacle."""
 
+BROAD_SLACK_M = 1e-4
+"""Distance (m) by which the two-disc broad phase must clear every occupied cell (see
+``CollisionWorld._discs_clear``): large against rounding, small against a cell."""
+
 
 class CollisionWorld:
     """Exact convex-footprint vs occupied-cell test with a distance-transform broad phase."""
@@ -56,6 +60,15 @@ class CollisionWorld:
         self._ox, self._oy = world.origin_x, world.origin_y
         self._w, self._h = world.width, world.height
         self._broad_extra = math.sqrt(2.0) * world.resolution
+        # a finer broad phase: two discs (centres in the base frame, radii, m) covering the
+        # footprint's bounding box, split across its longer side
+        (x0, y0), (x1, y1) = self._corners.min(axis=0), self._corners.max(axis=0)
+        if x1 - x0 >= y1 - y0:
+            halves = [(x0, y0, 0.5 * (x0 + x1), y1), (0.5 * (x0 + x1), y0, x1, y1)]
+        else:
+            halves = [(x0, y0, x1, 0.5 * (y0 + y1)), (x0, 0.5 * (y0 + y1), x1, y1)]
+        self._discs = [(float(0.5 * (a + c)), float(0.5 * (b + d)),
+                        float(0.5 * math.hypot(c - a, d - b))) for a, b, c, d in halves]
         # metres from each cell centre to the nearest occupied cell centre (inf if none)
         if self._occ.any():
             self._dist: FloatArray = ndimage.distance_transform_edt(~self._occ) * world.resolution
@@ -76,6 +89,29 @@ class CollisionWorld:
         if not (0 <= ix < self._w and 0 <= iy < self._h):
             return 0.0 if self.outside_is_obstacle else math.inf
         return float(self._dist[iy, ix])
+
+    def _discs_clear(self, pose: Pose2D, margin: float) -> bool:
+        """True if every occupied cell is farther than ``sqrt(2) * (margin + BROAD_SLACK_M)``
+        from the footprint, by the two covering discs: for each, the EDT clearance of the cell
+        holding its centre exceeds its radius + that distance + a cell diagonal (half a
+        diagonal from the centre to its cell's centre, half from an occupied cell's centre to
+        any point of it). Then, for every occupied cell, one of the narrow phase's axes
+        separates the footprint from it by more than ``margin + BROAD_SLACK_M`` (the SAT axes
+        include the square cell's, so consecutive axes are at most 90 degrees apart and the
+        best one shows at least distance / sqrt 2), far beyond the narrow phase's rounding
+        (~1e-14 m): it would return exactly 0, so this gives the same result, cheaper."""
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        extra = math.sqrt(2.0) * (margin + BROAD_SLACK_M) + self._broad_extra
+        for bx, by, rho in self._discs:
+            cx = pose.x + c * bx - s * by
+            cy = pose.y + s * bx + c * by
+            ix = math.floor((cx - self._ox) / self._res)
+            iy = math.floor((cy - self._oy) / self._res)
+            if not (0 <= ix < self._w and 0 <= iy < self._h):
+                return False
+            if not float(self._dist[iy, ix]) > rho + extra:
+                return False
+        return True
 
     def footprint_collides(self, pose: Pose2D, margin: float = 0.0) -> bool:
         """True if the footprint, grown by ``margin`` (m), overlaps an occupied cell.
@@ -101,8 +137,11 @@ class CollisionWorld:
         gx0, gy0, gx1, gy1 = self._bounds
         near_edge = (pose.x - reach < gx0 or pose.y - reach < gy0
                      or pose.x + reach > gx1 or pose.y + reach > gy1)
-        if not near_edge and self.clearance(pose) > reach + self._broad_extra:
-            return 0.0
+        if not near_edge:
+            if self.clearance(pose) > reach + self._broad_extra:
+                return 0.0
+            if self._discs_clear(pose, margin):
+                return 0.0
         poly = self.footprint_world(pose)
         xs, ys = poly[:, 0].tolist(), poly[:, 1].tolist()
         xmin, xmax = min(xs) - margin, max(xs) + margin
