@@ -3,8 +3,10 @@ worker wait behind.
 
 Runs the whole sim_maze autonomy route (waypoint operator, AMCL, seed 0 unless ``--seed``)
 headless and times each ``Trial.step`` (wall ``perf_counter``, s -> ms), then prints p50 / p90 /
-p99 / p99.9 / max, the ticks over ``--over`` ms with their events, and the garbage
-collections seen (generation, longest pause). Usage:
+p99 / p99.9 / max, the same by what the robot's navigator did on the tick (an obstacle re-plan,
+a 1 Hz re-extraction that changed the path, other navigation ticks, ticks without
+navigation), the ticks over ``--over`` ms with their events, and the garbage collections seen
+(generation, longest pause). Usage:
 ``PYTHONPATH=$PWD .venv/bin/python benchmarks/bench_tick_distribution.py [--over 8]
 [--clock wall|cpu] [--list N]``.
 """
@@ -53,12 +55,24 @@ def main() -> None:
     events: list[Event] = []
     work: list[float] = []
     heavy: list[tuple[int, float, list[str]]] = []
+    kinds: dict[str, list[float]] = collections.defaultdict(list)
+    nav = trial.autonomy
     while not trial.ended:
         inp = operator.act(trial.snapshot(), events)
+        blocked_t, plan_t, version = nav._blocked_t, nav._last_plan_t, nav.path_version
         t0 = clock()
         events = trial.step(inp)
         ms = (clock() - t0) * 1e3
         work.append(ms)
+        # what the robot's navigator did on this tick (private fields, read only)
+        if nav._blocked_t != blocked_t:
+            kinds["obstacle re-plan (static map + local window)"].append(ms)
+        elif nav._last_plan_t != plan_t and nav.path_version != version:
+            kinds["re-extraction (1 Hz), new path"].append(ms)
+        elif trial.tick % 2 == 1:  # the tick before the step's advance: a nav tick
+            kinds["other navigation ticks"].append(ms)
+        else:
+            kinds["ticks without navigation"].append(ms)
         if ms > a.over:
             heavy.append((trial.tick, round(ms, 1), [e.type for e in events][:4]))
     gc.callbacks.remove(on_gc)
@@ -67,6 +81,10 @@ def main() -> None:
     print(f"{len(w)} ticks ({trial.t:.1f} s simulated, {a.clock} clock): work p50 {p50:.2f}  "
           f"p90 {p90:.2f}  p99 {p99:.2f}  p99.9 {p999:.2f}  max {w.max():.1f} ms "
           f"(first tick {w[0]:.1f}, max after it {w[1:].max():.1f}); total {w.sum() / 1e3:.2f} s")
+    for kind, ms_list in kinds.items():
+        k = np.asarray(ms_list)
+        print(f"  {kind}: {k.size} ticks, median {np.median(k):.2f} ms, p90 "
+              f"{np.percentile(k, 90):.2f}, max {k.max():.1f}")
     print(f"ticks over {a.over:g} ms: {len(heavy)}")
     for tick, ms, types in heavy[:a.list]:
         print(f"  tick {tick:6d}  {ms:6.1f} ms  {', '.join(types)}")
