@@ -225,7 +225,8 @@ def test_cost_to_go_fields_are_reused_only_for_the_same_goal_and_grid() -> None:
     for wp in arena.scenario.route[:8]:
         w = arena.scenario.waypoints[wp]
         gp.set_goal(w.x, w.y)
-    assert len(gp._fields) <= global_planner.FIELD_CACHE
+    assert len(gp._base_fields) <= global_planner.FIELD_CACHE
+    assert len(gp._fields) <= global_planner.OVERLAY_CACHE
 
 
 def test_compiled_dijkstra_equals_skimage_mcp() -> None:

@@ -37,6 +37,9 @@ function of them, so :meth:`GlobalPlanner.set_goal` re-uses it instead of re-run
 PARTIAL_CACHE = 2
 """Of those, at most this many unfinished (lazily computed) fields, the most recent."""
 
+OVERLAY_CACHE = 2
+"""Fields on the static grid combined with a window kept (their grids rarely repeat)."""
+
 def _moves() -> tuple[IntArray, IntArray, F64Array]:
     """skimage MCP's 8-connected moves (row, col offsets, in its order) and their lengths."""
     offsets = np.asarray(MCP_Geometric(np.ones((3, 3)), fully_connected=True).offsets,
@@ -63,7 +66,7 @@ class _Buffers:
     ~1 ms per obstacle re-plan in first-touch page faults. ``cum`` (the potential, which
     callers may keep) is always new."""
 
-    KEEP = 3
+    KEEP = 1
 
     def __init__(self, n: int) -> None:
         self.n = n
@@ -384,7 +387,7 @@ class GlobalPlanner:
             field = self._dijkstra(rc, on_base)
             self.field_computations += 1
         cache[key] = field  # most recently used last
-        while len(cache) > FIELD_CACHE:
+        while len(cache) > (FIELD_CACHE if on_base else OVERLAY_CACHE):
             cache.pop(next(iter(cache))).release()
         partial = [k for k, f in cache.items() if not f.complete]
         for k in partial[:-PARTIAL_CACHE]:  # an unfinished field holds its queue (~5 MB)
