@@ -225,7 +225,8 @@ def test_cost_to_go_fields_are_reused_only_for_the_same_goal_and_grid() -> None:
     for wp in arena.scenario.route[:8]:
         w = arena.scenario.waypoints[wp]
         gp.set_goal(w.x, w.y)
-    assert len(gp._fields) <= global_planner.FIELD_CACHE
+    assert len(gp._base_fields) <= global_planner.FIELD_CACHE
+    assert len(gp._fields) <= global_planner.OVERLAY_CACHE
 
 
 def test_compiled_dijkstra_equals_skimage_mcp() -> None:
@@ -241,7 +242,9 @@ def test_compiled_dijkstra_equals_skimage_mcp() -> None:
         gp.traversal = gp._traversal(gp.grid)
         rc = (int(rng.integers(h)), int(rng.integers(w)))
         gp.traversal[rc] = 1.0
-        pot, tb = gp._dijkstra(rc)
+        field = gp._dijkstra(rc, True)
+        field.settle()
+        pot, tb = field.potential, field.tb
         ref_pot, ref_tb = gp._dijkstra_skimage(rc)
         assert pot.tobytes() == ref_pot.tobytes()
         assert np.array_equal(tb, ref_tb)
@@ -249,9 +252,104 @@ def test_compiled_dijkstra_equals_skimage_mcp() -> None:
     gp = GlobalPlanner(StaticCostmap.from_map(arena.static_map))
     for gx, gy in _free_points(gp, rng, 6):
         rc = gp._cell(gx, gy)
-        pot, tb = gp._dijkstra(rc)
+        field = gp._dijkstra(rc, True)
+        field.settle()
         ref_pot, ref_tb = gp._dijkstra_skimage(rc)
-        assert pot.tobytes() == ref_pot.tobytes() and np.array_equal(tb, ref_tb)
+        assert field.potential.tobytes() == ref_pot.tobytes()
+        assert np.array_equal(field.tb, ref_tb)
+
+
+def test_lazy_dijkstra_settles_cells_exactly_as_the_full_run() -> None:
+    """Run until a cell is settled, resume for others in any order: every settled cell has
+    the full run's cost and predecessor, so does every cell on its traceback; the queue left
+    over finishes to the full field."""
+    rng = np.random.default_rng(4)
+    arena = load_arena("sim_maze")
+    maze = GlobalPlanner(StaticCostmap.from_map(arena.static_map))
+    cases = [(maze, maze._cell(gx, gy)) for gx, gy in _free_points(maze, rng, 4)]
+    for _ in range(60):
+        h, w = (int(v) for v in rng.integers(2, 40, 2))
+        gp = GlobalPlanner(StaticCostmap.from_map(box_map(1.0, 1.0, [])))
+        gp.grid = rng.choice(np.array([0, 0, 0, 1, 30, 60, 200, 253, 254, 255], dtype=np.uint8),
+                             size=(h, w))
+        gp.traversal = gp._traversal(gp.grid)
+        rc = (int(rng.integers(h)), int(rng.integers(w)))
+        gp.traversal[rc] = 1.0
+        cases.append((gp, rc))
+    for gp, rc in cases:
+        h, w = gp.grid.shape
+        ref_cum, ref_tb = planner_kernels.dijkstra(gp.traversal, rc[0] * w + rc[1],
+                                                   *global_planner._MOVES)
+        field = gp._dijkstra(rc, True)
+        cum, tb = field.potential.reshape(-1), field.tb
+        step = global_planner._MOVES[0] * w + global_planner._MOVES[1]
+        for target in rng.integers(0, h * w, 12):
+            field.settle(int(target))
+            settled = np.isfinite(cum)
+            assert np.array_equal(cum[settled], ref_cum[settled])
+            assert np.array_equal(tb[settled], ref_tb[settled])
+            if np.isfinite(ref_cum[target]):
+                assert settled[target]
+                c = int(target)
+                while tb[c] >= 0:  # the traceback runs over settled cells only
+                    c -= int(step[tb[c]])
+                    assert settled[c]
+            elif not field.complete:
+                raise AssertionError("an unreachable target must finish the field")
+        field.settle()
+        assert field.complete
+        assert cum.tobytes() == ref_cum.tobytes() and np.array_equal(tb, ref_tb)
+
+
+def test_field_derived_from_a_checkpoint_equals_the_full_run() -> None:
+    """A field on the static grid combined with a window, started from the static field's
+    checkpoint before the first pop that reads a changed cost, equals a fresh run on the
+    combined grid (cost and predecessor of every cell); also when the static field is only
+    partly settled, when the window covers the goal, and when it changes nothing."""
+    arena = load_arena("sim_maze")
+    cm = StaticCostmap.from_map(arena.static_map)
+    rng = np.random.default_rng(8)
+    gp = GlobalPlanner(cm)
+    moves = global_planner._MOVES
+    derived_from_checkpoint = 0
+    for gx, gy in _free_points(gp, rng, 3):
+        gp.overlay(None, recompute=False)
+        assert gp.set_goal(gx, gy)
+        base = gp._field
+        assert base is not None and base.checkpoints is not None
+        for sx, sy in _free_points(gp, rng, 8):
+            base.settle(gp._cell(sx, sy)[0] * gp.grid.shape[1] + gp._cell(sx, sy)[1])
+            n = int(rng.integers(20, 170))
+            ix = round((sx - cm.origin_x) / cm.resolution) - n // 2
+            iy = round((sy - cm.origin_y) / cm.resolution) - n // 2
+            data = cm.data[max(iy, 0):iy + n, max(ix, 0):ix + n].copy()
+            blob = rng.random(data.shape) < 0.02
+            data[blob] = rng.choice(np.array([120, 253, 254], dtype=np.uint8), int(blob.sum()))
+            window = Costmap(data, cm.resolution, cm.origin_x + max(ix, 0) * cm.resolution,
+                             cm.origin_y + max(iy, 0) * cm.resolution)
+            gp.overlay(window, recompute=False)
+            rc = gp._cell(gx, gy)
+            if not np.isfinite(gp.traversal[rc]):
+                continue
+            code = rc[0] * gp.grid.shape[1] + rc[1]
+            field = base.derived(gp.traversal, code)
+            derived_from_checkpoint += field.start_pop > 0
+            field.settle()
+            ref_cum, ref_tb = planner_kernels.dijkstra(gp.traversal, code, *moves)
+            assert field.potential.tobytes() == ref_cum.tobytes()
+            assert np.array_equal(field.tb, ref_tb)
+            gp.overlay(None, recompute=False)
+    assert derived_from_checkpoint > 5
+
+
+def test_traversal_table_equals_the_formula() -> None:
+    rng = np.random.default_rng(2)
+    for allow_unknown in (False, True):
+        gp = GlobalPlanner(StaticCostmap.from_map(box_map(1.0, 1.0, [])),
+                           global_planner.GlobalPlannerConfig(allow_unknown=allow_unknown))
+        grid = rng.integers(0, 256, (50, 70)).astype(np.uint8)
+        grid[0, :] = np.arange(70).astype(np.uint8) + 200
+        assert gp._traversal(grid).tobytes() == gp._traversal_numpy(grid).tobytes()
 
 
 def test_compiled_overlay_equals_numpy() -> None:
@@ -269,3 +367,80 @@ def test_compiled_overlay_equals_numpy() -> None:
         gp.overlay(window, recompute=False)
         assert np.array_equal(gp.grid, gp._overlay_numpy(window))
         assert np.array_equal(gp.traversal, gp._traversal(gp._overlay_numpy(window)))
+
+
+def test_navigator_path_tests_equal_numpy() -> None:
+    """The compiled path-blocked and deviation tests of the Navigator equal their numpy forms
+    along a driven route, at the robot's pose and around it, with obstacles marked on the
+    local window (so that both answers occur)."""
+    from ocu_server.nav.costmap import INSCRIBED, LETHAL
+    from ocu_server.trial import Trial, TrialConfig
+    from ocu_server.trial.runner import make_operator
+
+    arena = load_arena("sim_maze")
+    trial = Trial(arena, TrialConfig(mode="autonomy", switcher="none", max_time_s=25.0), seed=0)
+    op = make_operator("waypoints", arena, 0)
+    rng = np.random.default_rng(6)
+    nav = trial.autonomy
+    answers = {True: 0, False: 0}
+    events: list = []  # type: ignore[type-arg]
+    while not trial.ended:
+        events = trial.step(op.act(trial.snapshot(), events))
+        if trial.tick % 6 or nav.path is None or nav.local is None:
+            continue
+        cm = nav.local.costmap
+        saved = cm.data.copy()
+        marks = rng.random(cm.data.shape) < 0.002
+        cm.data[marks] = rng.choice(np.array([INSCRIBED, LETHAL, 100], dtype=np.uint8),
+                                    int(marks.sum()))
+        for _ in range(4):
+            p = trial.body.state.pose
+            pose = Pose2D(p.x + float(rng.normal(0, 0.3)), p.y + float(rng.normal(0, 0.3)),
+                          p.theta)
+            nav._blocked_t = -math.inf
+            got = nav._path_blocked(trial.t, pose)
+            assert got == nav._path_blocked_numpy(pose)
+            answers[got] += 1
+            d2 = (nav.path[:, 0] - pose.x) ** 2 + (nav.path[:, 1] - pose.y) ** 2
+            dev = float(rng.choice([0.05, 0.2, float(np.sqrt(d2.min()))]))
+            nav.config.replan_min_deviation = dev
+            assert nav._deviated(pose) == bool(d2.min() > dev * dev)
+        nav.config.replan_min_deviation = 0.0
+        cm.data[...] = saved
+    assert answers[True] > 20 and answers[False] > 20
+
+
+def test_reused_buffers_give_the_plans_of_a_fresh_planner() -> None:
+    """A planner cycling through goals and obstacle windows (its lazy fields released, their
+    arrays re-used, fields derived from checkpoints) plans exactly as a new planner would."""
+    arena = load_arena("sim_maze")
+    cm = StaticCostmap.from_map(arena.static_map)
+    gp = GlobalPlanner(cm)
+    rng = np.random.default_rng(11)
+    goals = _free_points(gp, rng, 3)
+    starts = _free_points(gp, rng, 30)
+    n = 0
+    for i, (sx, sy) in enumerate(starts):
+        gx, gy = goals[(i // 3) % len(goals)]  # each goal: static grid, then 2 windows
+        window = None
+        if i % 3:
+            k = int(rng.integers(40, 160))
+            ix = round((sx - cm.origin_x) / cm.resolution) - k // 2
+            iy = round((sy - cm.origin_y) / cm.resolution) - k // 2
+            data = cm.data[max(iy, 0):iy + k, max(ix, 0):ix + k].copy()
+            blob = rng.random(data.shape) < 0.01
+            data[blob] = 254
+            window = Costmap(data, cm.resolution, cm.origin_x + max(ix, 0) * cm.resolution,
+                             cm.origin_y + max(iy, 0) * cm.resolution)
+        gp.overlay(window, recompute=False)
+        ok = gp.set_goal(gx, gy)
+        fresh = GlobalPlanner(cm)
+        fresh.overlay(window, recompute=False)
+        assert ok == fresh.set_goal(gx, gy)
+        if ok:
+            a, b = gp.plan(sx, sy), fresh.plan(sx, sy)
+            assert (a is None) == (b is None)
+            if a is not None and b is not None:
+                assert a.tobytes() == b.tobytes()
+                n += 1
+    assert n > 15
