@@ -26,7 +26,10 @@ STUDY: dict[str, Any] = {
     "name": "console_pilot", "arena": "training", "localisation": "truth",
     "conditions": [{"name": "HI", "mode": "hi", "switcher": "none"},
                    {"name": "MI", "mode": "mi", "switcher": "fuzzy"}],
-    "training": None, "trial_time_limit_s": 90,
+    # 400 s simulated at time_scale 10 = 40 s of wall time: the typing test needs the trial
+    # still running after the observer frame's start-up, which took > 9 s (the old 90 s limit)
+    # on a loaded machine; the driven trial ends at its goal well before.
+    "training": None, "trial_time_limit_s": 400,
 }
 
 

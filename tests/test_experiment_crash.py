@@ -54,7 +54,7 @@ def test_sigkill_mid_trial(tmp_path: Path) -> None:
     trial_id = None
     last_t = 0.0
     deadline = time.monotonic() + 60.0
-    started = None
+    started = False
     while time.monotonic() < deadline:
         line = proc.stdout.readline()
         if not line:
@@ -62,10 +62,13 @@ def test_sigkill_mid_trial(tmp_path: Path) -> None:
         key, value = line.split()[:2]
         if key == "trial":
             trial_id = int(value)
-            started = time.monotonic()
+            started = True
         elif key == "t":
             last_t = float(value)
-            if started is not None and time.monotonic() - started >= 3.0:
+            # 2.5 s simulated (~2.5 s of wall in the child's real-time loop): counted in
+            # simulated time, since the child's first ticks can take seconds of wall time on a
+            # loaded machine (loading or compiling the numba kernels).
+            if started and last_t >= 2.5:
                 break
     proc.send_signal(signal.SIGKILL)
     rest, _ = proc.communicate(timeout=10)
