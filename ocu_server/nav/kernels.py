@@ -1250,4 +1250,7 @@ def warm_up() -> float:
     costs_at(np.zeros((2, 2), dtype=np.uint8), 0.0, 0.0, 1.0, z64, z64)
     from ocu_server.nav.planner_kernels import warm_up_global  # planner, laser, particle filter
     warm_up_global()
+    from ocu_server import polyline  # the plans of path frames and of the recorder
+
+    polyline.warm_up()
     return time.perf_counter() - t0
