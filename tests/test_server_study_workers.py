@@ -79,6 +79,14 @@ def workers(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
         srv.stop()
 
 
+def _wait_samples(server: LiveServer, tid: int, n: int, timeout_s: float = 30.0) -> None:
+    """Until the trial's stored samples reach ``n`` (wall-clock timeout)."""
+    deadline = time.monotonic() + timeout_s
+    while len(_rows(server.settings.db, tid)["samples"]) < n:
+        assert time.monotonic() < deadline, f"fewer than {n} samples of trial {tid} stored"
+        time.sleep(0.1)
+
+
 def _http(server: LiveServer) -> httpx.Client:
     return httpx.Client(base_url=server.url, timeout=30.0, headers=AUTH)
 
@@ -448,10 +456,7 @@ def test_an_in_process_study_session_that_fails_leaves_its_trial_incomplete(
         assert h.post("/api/experiment/studies", json=study).status_code == 201
         h.post("/api/experiment/studies/failing/participants", json={"code": "P01"})
         tid, _ = _start(h, "failing", "P01")
-        deadline = time.monotonic() + 30.0
-        while len(_rows(inproc.settings.db, tid)["samples"]) < 20:
-            assert time.monotonic() < deadline
-            time.sleep(0.1)
+        _wait_samples(inproc, tid, 20)
 
         async def break_recorder() -> None:
             lt = inproc.app.state.experiment.live[tid]
@@ -483,10 +488,7 @@ def test_a_server_shut_down_mid_trial_aborts_the_worker_trial_with_its_rows(
             assert h.post("/api/experiment/studies", json=study).status_code == 201
             h.post("/api/experiment/studies/shutdown/participants", json={"code": "P01"})
             tid, _ = _start(h, "shutdown", "P01")
-            deadline = time.monotonic() + 30.0
-            while len(_rows(srv.settings.db, tid)["samples"]) < 20:
-                assert time.monotonic() < deadline
-                time.sleep(0.1)
+            _wait_samples(srv, tid, 20)
     finally:
         srv.stop()
     from ocu_server.experiment.store import Store

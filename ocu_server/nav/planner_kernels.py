@@ -19,6 +19,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
+from ocu_server.nav.kernels import local_path_span
+
 F64Array = npt.NDArray[np.float64]
 U8Array = npt.NDArray[np.uint8]
 IntArray = npt.NDArray[np.intp]
@@ -440,27 +442,9 @@ def local_path_blocked(path: F64Array, x: float, y: float, prune2: float, half2:
     points within ``sqrt(half2)`` that starts at the first such point) has a point farther
     than ``r_circ`` from (x, y) whose cell in ``data`` (255 off the grid) is inscribed (253)
     or lethal (254)."""
-    n = path.shape[0]
-    if n == 0:
-        return False
-    start = 0
-    for k in range(n):
-        dx = path[k, 0] - x
-        dy = path[k, 1] - y
-        if dx * dx + dy * dy < prune2:
-            start = k
-            break
+    a, b = local_path_span(path, x, y, prune2, half2)
     h, w = data.shape
-    inside_run = False
-    for k in range(start, n):
-        dx = path[k, 0] - x
-        dy = path[k, 1] - y
-        if dx * dx + dy * dy <= half2:
-            inside_run = True
-        elif inside_run:
-            break
-        else:
-            continue
+    for k in range(a, b):
         if not math.hypot(path[k, 0] - x, path[k, 1] - y) > r_circ:
             continue
         ix = math.floor((path[k, 0] - ox) / res)
