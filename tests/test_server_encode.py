@@ -4,7 +4,6 @@ session's published frames (state + events) vs the per-model encoding they repla
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
 import json
 import math
@@ -12,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from server_fixture import run
 from skimage.measure import approximate_polygon
 
 from ocu_server.api.encode import (
@@ -193,4 +193,4 @@ def test_published_frames_equal_the_model_encoding() -> None:
         assert hello == json.loads(state_message(
             trial.snapshot(), s._scan, s._path, s._ack, True).model_dump_json())
 
-    asyncio.run(go())
+    run(go(), timeout=300.0)  # its own loop even where Playwright's sync API runs one
