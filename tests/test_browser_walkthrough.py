@@ -424,9 +424,13 @@ def test_camera_reconnect_live_label_overlay_and_release(ocu_factory: Factory) -
     service.config = old.model_copy(update={"idle_release_s": 1.0})
     try:
         o.page.goto("about:blank")
-        end = time.monotonic() + 20
+        # Up to 60 s: a viewer's websocket that the browser drops without a close frame is
+        # only noticed by viser's keepalive (websockets' 20 s ping + 20 s pong timeout).
+        end = time.monotonic() + 60
         while time.monotonic() < end and service.running(o.session_id):
             time.sleep(0.2)
-        assert not service.running(o.session_id), "the unwatched view was not released"
+        assert not service.running(o.session_id), (
+            f"the unwatched view was not released ({service.clients(o.session_id)} viser "
+            "client(s) still connected)")
     finally:
         service.config = old
