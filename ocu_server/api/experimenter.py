@@ -37,7 +37,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from ocu_server.api.manager import AnySession, SessionLimitError, SessionManager
-from ocu_server.api.protocol import TaskPromptMessage
+from ocu_server.api.session import send_prompt
 from ocu_server.api.settings import ServerSettings
 from ocu_server.api.workers import RemoteSession
 from ocu_server.experiment.errors import StudyError
@@ -148,13 +148,6 @@ def tlx_prompt(trial_id: int, token: str, form: dict[str, Any]) -> dict[str, Any
     return {"id": f"tlx-{trial_id}", "kind": "tlx", "trial_id": trial_id,
             "question": "How was the workload of this trial? (NASA-TLX)", "form": form,
             "submit": f"/api/experiment/trials/{trial_id}/tlx", "token": token}
-
-
-def _send_prompt(session: AnySession, prompt: dict[str, Any]) -> None:
-    t = session.latest.t if session.latest is not None else 0.0
-    text = TaskPromptMessage(t=round(t, 4), prompt=prompt).model_dump_json()
-    for c in list(session.clients.values()):
-        c.send(text)
 
 
 # -------------------------------------------------------------------------- auth
@@ -474,7 +467,7 @@ def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
     if lt.initial_prompts and not lt.prompts_sent and lt.session.driver is not None:
         lt.prompts_sent = True  # a baseline's task was opened before anyone was connected
         for p in lt.initial_prompts:
-            _send_prompt(lt.session, p)
+            send_prompt(lt.session, p)
     lt.run.recorder.record(state, events)
     if lt.run.done:
         lt.finished = True
@@ -486,14 +479,8 @@ def _on_tick(st: ExperimentState, lt: LiveTrial, state: TrialState,
 
 def _send_tlx(lt: LiveTrial) -> None:
     """The TLX prompt to every client of the session that has not had it yet."""
-    if lt.tlx is None:
-        return
-    t = lt.session.latest.t if lt.session.latest is not None else 0.0
-    text = TaskPromptMessage(t=round(t, 4), prompt=lt.tlx).model_dump_json()
-    for cid, c in list(lt.session.clients.items()):
-        if cid not in lt.tlx_sent_to:
-            c.send(text)
-    lt.tlx_sent_to |= set(lt.session.clients)
+    if lt.tlx is not None:
+        lt.tlx_sent_to |= send_prompt(lt.session, lt.tlx, lt.tlx_sent_to)
 
 
 def _on_close(st: ExperimentState, lt: LiveTrial) -> None:
@@ -596,7 +583,7 @@ async def trigger(request: Request, trial_id: int, body: Trigger) -> dict[str, A
     if lt.run is not None:
         prompt = st.service.trigger(lt.run, body)
         if prompt is not None:
-            _send_prompt(lt.session, prompt)
+            send_prompt(lt.session, prompt)
     else:  # the worker sends the prompt to the session's clients
         prompt = await _call(lt, "study_trigger", body)
     return {"kind": body.kind, "prompt_id": None if prompt is None else prompt.get("id")}

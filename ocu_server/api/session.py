@@ -57,6 +57,7 @@ from ocu_server.api.protocol import (
     StateMessage,
     TakeOverCommand,
     TaskAnswerCommand,
+    TaskPromptMessage,
     TeleopCommand,
 )
 from ocu_server.api.settings import ServerSettings
@@ -681,6 +682,19 @@ def session_info(s: Any, worker: dict[str, Any] | None) -> dict[str, Any]:
 
 class _ListenerError(RuntimeError):
     """A tick listener raised: fatal for the session (a study must keep its record)."""
+
+
+def send_prompt(session: Any, prompt: dict[str, Any],
+                skip: set[str] | frozenset[str] = frozenset()) -> set[str]:
+    """A ``task_prompt`` (stamped with the session's latest time) to each client of
+    ``session`` (in-process or a worker's engine) not in ``skip``; returns the ids of all its
+    clients (what has had it now)."""
+    t = session.latest.t if session.latest is not None else 0.0
+    text = TaskPromptMessage(t=round(t, 4), prompt=prompt).model_dump_json()
+    for cid, c in list(session.clients.items()):
+        if cid not in skip:
+            c.send(text)
+    return set(session.clients)
 
 
 def phase_for(index: int, period_s: float) -> float:

@@ -34,11 +34,11 @@ from collections import deque
 from typing import TYPE_CHECKING, Any, cast
 
 from ocu_server.api.pipe import Channel, PipeLimits
-from ocu_server.api.protocol import TaskPromptMessage
+from ocu_server.api.session import send_prompt
 from ocu_server.api.worker_engine import EngineSession
 from ocu_server.experiment.recorder import LogRows, TrialRecorder
 from ocu_server.experiment.service import ExperimentService, MarkEvent, Trigger
-from ocu_server.experiment.session import PreparedTrial, TrialPlan, drain_pending
+from ocu_server.experiment.session import PreparedTrial, TrialPlan, begin_recording
 from ocu_server.trial.types import Event, TrialState
 
 if TYPE_CHECKING:
@@ -63,10 +63,7 @@ class StudyRunner:
         recorder = TrialRecorder(None, plan.record.id, recording=plan.study.recording,
                                  config=plan.config.model_dump(mode="json"), sink=self._sink)
         self.run = PreparedTrial(plan.record, plan.study, trial, recorder)
-        if plan.record.kind == "baseline":  # as start_built_trial
-            baseline = plan.study.baseline
-            trial.trigger_task(baseline.task if baseline is not None else "mental_rotation")
-        recorder.add_events(drain_pending(trial))
+        begin_recording(plan, trial, recorder)  # as start_built_trial
         self.initial_prompts: list[dict[str, Any]] = (
             [e.data for e in trial.events if e.type == "task_prompt"]
             if self.run.is_baseline else [])
@@ -171,22 +168,11 @@ class StudyRunner:
 
     # ------------------------------------------------------------------ prompts
     def send_prompt(self, prompt: dict[str, Any]) -> None:
-        s = self.session
-        t = s.latest.t if s.latest is not None else 0.0
-        text = TaskPromptMessage(t=round(t, 4), prompt=prompt).model_dump_json()
-        for c in list(s.clients.values()):
-            c.send(text)
+        send_prompt(self.session, prompt)
 
     def _send_tlx(self) -> None:
-        s = self.session
-        if self.tlx is None:
-            return
-        t = s.latest.t if s.latest is not None else 0.0
-        text = TaskPromptMessage(t=round(t, 4), prompt=self.tlx).model_dump_json()
-        for cid, c in list(s.clients.items()):
-            if cid not in self.tlx_sent_to:
-                c.send(text)
-        self.tlx_sent_to |= set(s.clients)
+        if self.tlx is not None:
+            self.tlx_sent_to |= send_prompt(self.session, self.tlx, self.tlx_sent_to)
 
 
 def _bad_status(message: str) -> Exception:

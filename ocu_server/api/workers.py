@@ -362,19 +362,11 @@ class RemoteSession:
         """The arena, loaded in the front on first use (the camera view needs it); a study
         trial's with the victims and hazards its Trial drew (``placements``)."""
         if self._arena is None:
-            import dataclasses
-
             from ocu_server.arena import load_arena
-            from ocu_server.arena.scenario import Hazard, Victim
+            from ocu_server.tasks.floor_plan import with_placements
 
             a = load_arena(self.arena_name)
-            if self.placements is not None:
-                p = self.placements
-                sc = a.scenario.model_copy(update={
-                    "victims": [Victim.model_validate(v) for v in p["victims"]],
-                    "hazards": [Hazard.model_validate(h) for h in p["hazards"]]})
-                a = dataclasses.replace(a, scenario=sc)
-            self._arena = a
+            self._arena = a if self.placements is None else with_placements(a, self.placements)
         return self._arena
 
     # ------------------------------------------------------------------ from the worker

@@ -34,7 +34,8 @@ from ocu_server.trial.config import TrialConfig
 from ocu_server.trial.trial import Trial
 from ocu_server.trial.types import Event
 
-__all__ = ["PreparedTrial", "TrialPlan", "build_planned_trial", "build_trial", "drain_pending",
+__all__ = ["PreparedTrial", "TrialPlan", "begin_recording", "build_planned_trial", "build_trial",
+           "drain_pending",
            "plan_trial", "prepare_trial", "run_headless", "start_built_trial", "trial_config_for",
            "trial_done", "trial_end_reason", "trial_seed"]
 
@@ -141,6 +142,15 @@ def build_planned_trial(plan: TrialPlan, *, randomise: bool = True) -> Trial:
     return build_trial(arena, plan.config, plan.seed, randomise=randomise)
 
 
+def begin_recording(plan: TrialPlan, trial: Trial, recorder: TrialRecorder) -> None:
+    """What a trial's recording starts with, wherever it runs (here or in a server worker): a
+    baseline trial opens its task now, and the Trial's events so far go to the recorder."""
+    if plan.record.kind == "baseline":
+        baseline = plan.study.baseline
+        trial.trigger_task(baseline.task if baseline is not None else "mental_rotation")
+    recorder.add_events(drain_pending(trial))
+
+
 def start_built_trial(store: Store, plan: TrialPlan, trial: Trial, *, simulated: bool,
                       force: bool = False,
                       recorder_kwargs: dict[str, Any] | None = None) -> PreparedTrial:
@@ -151,10 +161,7 @@ def start_built_trial(store: Store, plan: TrialPlan, trial: Trial, *, simulated:
                                placements=placements_of(trial.arena), force=force)
     recorder = TrialRecorder(store, plan.record.id,
                              **{"recording": plan.study.recording, **(recorder_kwargs or {})})
-    if record.kind == "baseline":
-        baseline = plan.study.baseline
-        trial.trigger_task(baseline.task if baseline is not None else "mental_rotation")
-    recorder.add_events(drain_pending(trial))
+    begin_recording(plan, trial, recorder)
     return PreparedTrial(record, plan.study, trial, recorder)
 
 

@@ -162,6 +162,17 @@ def placements_of(arena: Arena) -> dict[str, list[dict[str, Any]]]:
             "hazards": [h.model_dump() for h in sc.hazards]}
 
 
+def with_placements(arena: Arena, placements: dict[str, Any]) -> Arena:
+    """A copy of ``arena`` with the victims and hazards of ``placements`` (as
+    :func:`placements_of` gives them, e.g. a trial row's)."""
+    from ocu_server.arena.scenario import Hazard, Victim
+
+    sc = arena.scenario.model_copy(update={
+        "victims": [Victim.model_validate(v) for v in placements["victims"]],
+        "hazards": [Hazard.model_validate(h) for h in placements["hazards"]]})
+    return dataclasses.replace(arena, scenario=sc)
+
+
 # -- scoring ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class MatchResult:
