@@ -24,9 +24,13 @@ websockets = pytest.importorskip("websockets")
 SCHEMAS = Path(__file__).parent / "data" / "foxglove_schemas"
 
 
-@pytest.fixture(scope="module")
-def server() -> Any:
-    srv = LiveServer(test_settings(arena="sim_maze", mode="hi", foxglove_port=0))
+@pytest.fixture(scope="module", params=["in-process", "workers"])
+def server(request: pytest.FixtureRequest) -> Any:
+    """The server with the live view; its sessions in-process, or in a worker process (the
+    worker runs the feed and sends the messages to the front's Foxglove server)."""
+    workers = 1 if request.param == "workers" else 0
+    srv = LiveServer(test_settings(arena="sim_maze", mode="hi", foxglove_port=0,
+                                   workers=workers))
     srv.start()
     try:
         yield srv
@@ -108,6 +112,9 @@ def test_live_channels_validate(server: LiveServer) -> None:
     assert state["loa"] in ("teleoperation", "autonomy", "stop") and state["t"] > 0
     tfs = {t["child_frame_id"] for _, m, _ in msgs["/tf"] for t in m["transforms"]}
     assert tfs == {"base_link", "base_link_truth"}
+    in_worker = server.app.state.settings.workers > 0
+    assert (live.watched.trial is None) == in_worker  # a worker session: its feed ran there
+    assert live.errors == 0
 
 
 def test_live_view_follows_a_new_session(server: LiveServer) -> None:
@@ -128,3 +135,6 @@ def test_live_view_follows_a_new_session(server: LiveServer) -> None:
     while live.watched is None or live.watched.id != "default":
         assert time.monotonic() < deadline, "the view did not fall back to the default"
         time.sleep(0.1)
+    # the default session's messages flow again (a worker was told to watch it again)
+    _, msgs = run(_collect(live.port, lambda m: len(m["/ocu/state"]) >= 5))
+    assert len(msgs["/ocu/state"]) >= 5 and msgs["/map"]

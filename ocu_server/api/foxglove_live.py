@@ -10,8 +10,11 @@ closes, the newest left. On a switch, clients are told to start a new session (t
 each session's simulated time, ns since its start).
 
 Latched data (the maps, static transforms, the last plan and goal) is sent again to every
-client that subscribes. Publishing never stops or slows a session: it runs in the session's
-tick listener, and any error there is logged and the view carries on.
+client that subscribes. Publishing never stops or slows a session: the messages are made by a
+:class:`~ocu_server.api.foxglove_feed.FoxgloveFeed` in the session's tick listener where its
+Trial runs (this process, or the session's worker process, which sends them over its pipe;
+a congested pipe drops a tick's pose/state/scan, never its events or plan), and any error
+there is logged and the view carries on.
 """
 
 from __future__ import annotations
@@ -19,30 +22,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 import threading
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
+from ocu_server.api.foxglove_feed import LATCHED, TOPICS, FeedMessage, FoxgloveFeed
 from ocu_server.experiment import mcap_export as fx
-from ocu_server.experiment.recorder import sample_row
-from ocu_server.experiment.scans import ScanRecord
-from ocu_server.experiment.store import SAMPLE_COLUMNS
 from ocu_server.trial.types import Event, TrialState
 
 __all__ = ["FoxgloveLive", "start_foxglove_live"]
 
 log = logging.getLogger("ocu_server.api.foxglove")
 
-_TOPICS: dict[str, str] = {
-    "/map": "Grid", "/world": "Grid", "/tf_static": "FrameTransforms",
-    "/tf": "FrameTransforms", "/scan": "LaserScan", "/plan": "PosesInFrame",
-    "/goal": "PoseInFrame", "/robot/pose": "PoseInFrame", "/robot/pose_estimate": "PoseInFrame",
-    "/log": "Log", "/ocu/state": "ocu.State", "/ocu/events": "ocu.Event",
-}
-_LATCHED = ("/map", "/world", "/tf_static", "/plan", "/goal")
 _POLL_S = 0.5
 
 
@@ -61,7 +52,7 @@ class FoxgloveLive:
         self.scan_beams = max(2, int(scan_beams))
         self.ctx = foxglove.Context()
         self.channels: dict[str, Any] = {}
-        for topic, name in _TOPICS.items():
+        for topic, name in TOPICS.items():
             if name.startswith("ocu."):
                 data = (fx.state_schema() if name == "ocu.State" else fx.event_schema())
                 schema = foxglove.Schema(name=name, encoding="jsonschema",
@@ -80,10 +71,6 @@ class FoxgloveLive:
         self.watched: Any = None
         self._listener: Callable[[TrialState, list[Event]], None] | None = None
         self._task: asyncio.Task[None] | None = None
-        self._seq = 0
-        self._last_scan_t: float | None = None
-        self._last_path_version: int | None = None
-        self._last_goal: Any = None
         self.published = 0
         self.errors = 0
 
@@ -113,10 +100,10 @@ class FoxgloveLive:
         sessions: dict[str, Any] = self.manager.sessions
         if self.pinned is not None:
             want = sessions.get(self.pinned)
+            if want is not None and getattr(want, "closed", False):
+                want = None
         else:
-            # In-process sessions only: a worker process's session has no Trial here.
-            live = [s for s in sessions.values() if not getattr(s, "closed", False)
-                    and getattr(s, "trial", None) is not None]
+            live = [s for s in sessions.values() if not getattr(s, "closed", False)]
             want = live[-1] if live else None
         if want is not self.watched:
             self._detach()
@@ -124,25 +111,32 @@ class FoxgloveLive:
                 self._attach(want)
 
     def _attach(self, session: Any) -> None:
+        """Watch ``session``: in-process, a feed on its tick listeners; in a worker process
+        (no Trial here), the worker runs the feed and sends its messages over the pipe."""
         self.watched = session
-        self._seq = 0
-        self._last_scan_t = None
-        self._last_path_version = None
-        self._last_goal = None
         with self._lock:
             self._latched = {}
         with contextlib.suppress(Exception):
             self.server.clear_session(f"ocu-sim-{session.id}")
-        arena = session.arena
-        laser = session.trial.config.laser
-        self._publish("/map", 0, fx.dumps(fx.grid_message(arena.static_map)))
-        self._publish("/world", 0, fx.dumps(fx.grid_message(arena.world)))
-        self._publish("/tf_static", 0, fx.dumps(fx.static_transforms(
-            {"mount_x": laser.mount_x, "mount_y": laser.mount_y})))
+        if getattr(session, "trial", None) is None:
+            session.foxglove_watch(self.scan_beams,
+                                   lambda ns, msgs: self.publish_all(session, ns, msgs))
+            log.info("Foxglove live view: watching session %s (worker %s)", session.id,
+                     session.worker.index)
+            return
+        feed = FoxgloveFeed(self.scan_beams)
+        self.publish_all(session, None, feed.opening(session.arena, session.trial.config.laser))
 
         def listener(state: TrialState, events: list[Event]) -> None:
             if self.watched is session:
-                self._on_tick(state, events)
+                try:
+                    ns, msgs = feed.tick(state, events)
+                except Exception:  # never fail the session (a listener must not raise)
+                    self.errors += 1
+                    if self.errors <= 3:
+                        log.exception("Foxglove live view: tick %d failed", state.tick)
+                    return
+                self.publish_all(session, ns, msgs)
 
         self._listener = listener
         session.tick_listeners.append(listener)
@@ -151,13 +145,17 @@ class FoxgloveLive:
     def _detach(self) -> None:
         s, fn = self.watched, self._listener
         self.watched, self._listener = None, None
-        if s is not None and fn is not None:
+        if s is None:
+            return
+        if fn is not None:
             with contextlib.suppress(ValueError):
                 s.tick_listeners.remove(fn)
+        elif getattr(s, "trial", None) is None:
+            s.foxglove_unwatch()
 
     # -- publishing ---------------------------------------------------------------------------
     def _publish(self, topic: str, ns: int, data: bytes) -> None:
-        if topic in _LATCHED:
+        if topic in LATCHED:
             with self._lock:
                 self._latched[topic] = (ns, data)
         self.channels[topic].log(data, log_time=ns)
@@ -170,52 +168,20 @@ class FoxgloveLive:
         for topic, (ns, data) in latched:
             self.channels[topic].log(data, log_time=ns)
 
-    def _on_tick(self, state: TrialState, events: list[Event]) -> None:
+    def publish_all(self, session: Any, time_ns: int | None, msgs: list[FeedMessage]) -> None:
+        """Publish messages of ``session`` (its feed's; ``time_ns``: the server time to
+        broadcast first, the session's simulated time), if it is still the watched one."""
+        if session is not self.watched:
+            return
         try:
-            self._tick(state, events)
+            if time_ns is not None:
+                self.server.broadcast_time(time_ns)
+            for topic, ns, data in msgs:
+                self._publish(topic, ns, data)
         except Exception:  # never fail the session (its tick listeners must not raise)
             self.errors += 1
             if self.errors <= 3:
-                log.exception("Foxglove live view: publishing tick %d failed", state.tick)
-
-    def _tick(self, state: TrialState, events: list[Event]) -> None:
-        ns = fx.sim_ns(state.t)
-        self.server.broadcast_time(ns)  # the session's simulated time
-        p, e = state.pose, state.pose_estimate
-        pose, est = (p.x, p.y, p.theta), (e.x, e.y, e.theta)
-        self._publish("/tf", ns, fx.dumps(fx.frame_transforms(ns, pose, est)))
-        self._publish("/robot/pose", ns, fx.dumps(
-            {"timestamp": fx.stamp(ns), "frame_id": "map", "pose": fx.pose_dict(*pose)}))
-        self._publish("/robot/pose_estimate", ns, fx.dumps(
-            {"timestamp": fx.stamp(ns), "frame_id": "map", "pose": fx.pose_dict(*est)}))
-        row = dict(zip(SAMPLE_COLUMNS, sample_row(state), strict=True))
-        self._publish("/ocu/state", ns, fx.dumps(fx.state_message(ns, row)))
-        sc = state.scan
-        if sc is not None and sc.t != self._last_scan_t:
-            self._last_scan_t = sc.t
-            step = max(1, math.ceil(len(sc.ranges) / self.scan_beams))
-            r = np.asarray(sc.ranges[::step], dtype=np.float64)
-            r = np.where(np.isfinite(r) & (r < sc.range_max), r, math.inf)
-            lp = sc.laser_pose
-            rec = ScanRecord(tick=state.tick, t=sc.t, laser_x=lp.x, laser_y=lp.y,
-                             laser_theta=lp.theta, angle_min=sc.angle_min,
-                             angle_increment=sc.angle_increment * step, range_min=0.0,
-                             range_max=sc.range_max, ranges=r)
-            self._publish("/scan", fx.sim_ns(sc.t), fx.scan_message(rec))
-        if state.path_version != self._last_path_version:
-            self._last_path_version = state.path_version
-            pts = (np.zeros((0, 2)) if state.path is None
-                   else np.asarray(state.path, dtype=np.float64).reshape(len(state.path), -1))
-            self._publish("/plan", ns, fx.dumps(fx.plan_message(ns, pts[:, :2])))
-        for ev in events:
-            d = {"seq": self._seq, "t": ev.t, "type": ev.type, **ev.data}
-            self._seq += 1
-            ens = fx.sim_ns(ev.t)
-            self._publish("/ocu/events", ens, fx.dumps(fx.event_message(d)))
-            self._publish("/log", ens, fx.dumps(fx.log_message(d)))
-            goal = fx.goal_message(d)
-            if goal is not None:
-                self._publish("/goal", ens, fx.dumps(goal))
+                log.exception("Foxglove live view: publishing session %s failed", session.id)
 
 
 def _listener(live: FoxgloveLive) -> Any:
@@ -225,7 +191,7 @@ def _listener(live: FoxgloveLive) -> Any:
 
     class Listener(ServerListener):
         def on_subscribe(self, client: Any, channel: Any) -> None:
-            if getattr(channel, "topic", None) in _LATCHED:
+            if getattr(channel, "topic", None) in LATCHED:
                 try:
                     live.republish_latched()
                 except Exception:

@@ -127,6 +127,7 @@ class Worker:
         self.clients: dict[tuple[str, str], RelayClient] = {}
         self.studies: dict[str, StudyRunner] = {}  # study sessions' runners (worker_study)
         self._built: dict[str, tuple[EngineSession, Any]] = {}  # studies built, not started
+        self._foxglove: dict[str, Any] = {}  # sid -> its Foxglove feed's tick listener
         self.done = asyncio.Event()
         self.loop = asyncio.get_running_loop()
         self._tasks: set[asyncio.Task[Any]] = set()
@@ -206,10 +207,50 @@ class Worker:
             _, sid, prompt = msg
             if (runner := self.studies.get(sid)) is not None:
                 runner.set_tlx(prompt)
+        elif kind == "foxglove_watch":
+            self._foxglove_watch(msg[1], int(msg[2]))
+        elif kind == "foxglove_unwatch":
+            self._foxglove_unwatch(msg[1])
         elif kind == "limits":  # new pipe bounds (tests; an operator's tuning)
             self.set_limits(msg[1])
         elif kind == "exit":
             self.done.set()
+
+    def _foxglove_watch(self, sid: str, scan_beams: int) -> None:
+        """The front's Foxglove view watches session ``sid``: run its feed here (the Trial is
+        here) and send ``("foxglove", sid, time_ns, messages)``: the latched ones now, then
+        each tick's (a congested pipe drops the droppable topics of a tick, never its events
+        or plan)."""
+        from ocu_server.api.foxglove_feed import DROPPABLE, FoxgloveFeed
+
+        self._foxglove_unwatch(sid)
+        s = self.sessions.get(sid)
+        if s is None or s.closed:
+            return
+        feed = FoxgloveFeed(scan_beams)
+        ch = self.channel
+        ch.send(("foxglove", sid, None, feed.opening(s.arena, s.trial.config.laser)))
+
+        def listener(state: TrialState, events: list[Any]) -> None:
+            try:
+                ns, msgs = feed.tick(state, events)
+            except Exception:  # a viewer never fails the session
+                log.exception("worker %d: Foxglove feed of session %s failed", self.index, sid)
+                return
+            if ch.congested:
+                msgs = [m for m in msgs if m[0] not in DROPPABLE]
+                if not msgs:
+                    return
+            ch.send(("foxglove", sid, ns, msgs))
+
+        self._foxglove[sid] = listener
+        s.tick_listeners.append(listener)
+
+    def _foxglove_unwatch(self, sid: str) -> None:
+        fn = self._foxglove.pop(sid, None)
+        s = self.sessions.get(sid)
+        if fn is not None and s is not None and fn in s.tick_listeners:
+            s.tick_listeners.remove(fn)
 
     def set_limits(self, limits: PipeLimits) -> None:
         self.limits = limits
@@ -314,6 +355,7 @@ class Worker:
         self.channel.send(("rpc", rid, True, None))
 
     async def _stop(self, sid: str) -> None:
+        self._foxglove_unwatch(sid)
         s = self.sessions.pop(sid, None)
         self._built.pop(sid, None)
         runner = self.studies.pop(sid, None)

@@ -155,6 +155,11 @@ class WorkerPool:
             s = w.sessions.get(sid)
             if s is not None:
                 s.on_frames(frames, state)
+        elif kind == "foxglove":
+            _, sid, time_ns, msgs = msg
+            s = w.sessions.get(sid)
+            if s is not None:
+                s.on_foxglove(time_ns, msgs)
         elif kind == "send":
             _, sid, cid, text, droppable = msg
             s = w.sessions.get(sid)
@@ -324,9 +329,10 @@ class RemoteSession:
     The interface the WebSocket route, REST and the camera use is :class:`Session`'s
     (``attach``/``detach``/``submit``, ``clients``, ``driver``, ``closed``, ``failed``,
     ``latest``, ``info``, ``detail_view``, ``stop``, listeners); a worker session has no
-    ``trial`` here (the Foxglove view uses in-process sessions). A study trial's session
-    (``adopted``) also takes the experimenter's calls (:meth:`study_rpc`) and carries the
-    placements its Trial drew (for the camera's :attr:`arena`).
+    ``trial`` here (the Foxglove view asks the worker for its feed: :meth:`foxglove_watch`).
+    A study trial's session (``adopted``) also takes the experimenter's calls
+    (:meth:`study_rpc`) and carries the placements its Trial drew (for the camera's
+    :attr:`arena`).
     """
 
     adopted = False  # True for a study trial's session (not restartable)
@@ -356,6 +362,7 @@ class RemoteSession:
         self.fail_listeners: list[Callable[[Any], None]] = []
         self.close_listeners: list[Callable[[Any], None]] = []
         self.tick_listeners: list[Any] = []  # unused: a worker session sends no TrialState
+        self._foxglove_sink: Callable[[int | None, list[Any]], None] | None = None
 
     @property
     def arena(self) -> Any:
@@ -378,6 +385,25 @@ class RemoteSession:
             for c in ready:
                 for text, droppable in frames:
                     c.send(text, droppable)
+
+    def on_foxglove(self, time_ns: int | None, msgs: list[Any]) -> None:
+        """Messages of the Foxglove feed the worker runs for this session (see
+        :meth:`foxglove_watch`)."""
+        if self._foxglove_sink is not None:
+            self._foxglove_sink(time_ns, msgs)
+
+    def foxglove_watch(self, scan_beams: int,
+                       sink: Callable[[int | None, list[Any]], None]) -> None:
+        """The live Foxglove view watches this session: the worker runs its feed
+        (``api.foxglove_feed``) and ``sink`` gets (simulated time ns or None, messages)."""
+        self._foxglove_sink = sink
+        if not self.closed:
+            self.worker.channel.send(("foxglove_watch", self.id, scan_beams))
+
+    def foxglove_unwatch(self) -> None:
+        self._foxglove_sink = None
+        if not self.closed:
+            self.worker.channel.send(("foxglove_unwatch", self.id))
 
     def on_send(self, cid: str, text: str, droppable: bool) -> None:
         c = self.clients.get(cid)
