@@ -23,11 +23,12 @@ and estimated pose (m, rad, world frame), the robot's latest recorded laser scan
 global plan at that time (from the store's ``scans`` and ``plans``), for viewers and exports.
 
 Speed (``run_switcher(..., keep_decisions=False)``, what ``fit`` calls once per trial and grid
-point): the switcher's state machine runs as one tight loop over plain floats
-(:func:`switch_times`, the same arithmetic as ``FilteredSwitcher.update``, in the same order,
-so the times are bit-identical — tested), the fuzzy engine is parsed once per rule base, not
-per run, and its largest-of-maximum defuzzifier takes an exact shortcut (see
-:class:`_FastLomEngine`). No navigation is re-run: the inputs are the logged ones.
+point): the switcher's state machine and the fuzzy engine run as one compiled loop
+(:func:`switch_times` -> :func:`ocu_server.switching.fuzzy_kernels.switch_ticks`: the same
+arithmetic as ``FilteredSwitcher.update`` and ``FuzzyEngine.evaluate_detailed``, in the same
+order, so the times are bit-identical — tested in ``tests/test_fuzzy_kernels.py``); the rule
+base is parsed and lowered once per file, not per run. No navigation is re-run: the inputs
+are the logged ones.
 
 The switcher plugins (``ca``, ``hier``, ``nemics``) read more (open loop, like the rest):
 
@@ -45,7 +46,6 @@ The switcher plugins (``ca``, ``hier``, ``nemics``) read more (open loop, like t
 from __future__ import annotations
 
 import bisect
-import math
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,9 +65,11 @@ from ocu_server.switching import (
     SwitchDecision,
     ThresholdConfig,
     ThresholdSwitcher,
+    fuzzy_kernels,
     policy_for,
 )
-from ocu_server.switching.fuzzy import SHIPPED_FLL, FuzzyEngine, _lom
+from ocu_server.switching.fuzzy import SHIPPED_FLL
+from ocu_server.switching.fuzzy_lowered import CompiledEngine, raise_for
 from ocu_server.switching.switchers import (
     REGISTRY,
     CaConfig,
@@ -76,7 +78,6 @@ from ocu_server.switching.switchers import (
     SwitcherInput,
     build_switcher,
 )
-from ocu_server.switching.tolerance import MACHEPS, is_gt
 from ocu_server.trial.config import TrialConfig
 
 __all__ = [
@@ -268,182 +269,62 @@ def _kind_of(config: SwitcherConfig) -> str:
     raise ReplayError(f"no registered switcher takes a {type(config).__name__}")
 
 
-class _FastLomEngine(FuzzyEngine):
-    """The same engine with an exact shortcut for the largest-of-maximum defuzzifier.
-
-    ``_lom`` scans all bins with fuzzylite's tolerant ``ymax`` update (in Python). Let ``M``
-    be the aggregated maximum and ``j`` the LAST bin with ``y == M``: the scan takes bin ``j``
-    (``M >= ymax`` so far), and if every later bin is below ``M`` by at least the tolerance
-    none of them is taken afterwards, so the result is ``x_j``. Only when that check fails
-    (a later bin within 1e-6 of ``M``) or a NaN is present does the full scan run. All other
-    outputs (other defuzzifiers, no rule fired, lock-previous) go to the base class. Results
-    are memoised on the exact fired (term, degree) list, which repeats whenever the inputs sit
-    on the flat parts of the terms.
-
-    :meth:`output_of` memoises one level higher: with every output enabled and none
-    ``lock-previous`` the engine is a pure function of the input memberships, so the first
-    output is cached on the tuple of membership degrees (the speed memberships themselves
-    are cached per input value: a trial's commanded speeds are the same at every grid
-    point)."""
-
-    _MEMO_MAX = 200_000
-
-    def __init__(self, spec: Any) -> None:
-        super().__init__(spec)
-        self._memo: dict[tuple[str, tuple[tuple[str, float], ...]], float] = {}
-        self._pure = all(o.enabled and not o.lock_previous for o in spec.outputs.values())
-        self._mu_memo: dict[str, dict[float, tuple[float, ...]]] = {n: {} for n in spec.inputs}
-        self._out_memo: dict[tuple[tuple[float, ...], ...], float] = {}
-
-    def output_of(self, **inputs: float) -> float:
-        """``evaluate(**inputs)`` (the first output), the same value, memoised (see the class
-        docstring); ``inputs`` must be exactly the engine's input variables."""
-        if not self._pure:
-            return self.evaluate_detailed(**inputs).output
-        spec = self.spec
-        parts: list[tuple[float, ...]] = []
-        for name, var in spec.inputs.items():
-            v = var.bound(float(inputs[name]))
-            memo = self._mu_memo[name]
-            mu = memo.get(v)
-            if mu is None:
-                if len(memo) >= self._MEMO_MAX:
-                    memo.clear()
-                mu = memo[v] = tuple(term.membership(v) for term in var.terms.values())
-            parts.append(mu)
-        key = tuple(parts)
-        out = self._out_memo.get(key)
-        if out is None:
-            out = self._first_output({name: dict(zip(var.terms, mu, strict=True))
-                                      for (name, var), mu in zip(spec.inputs.items(), parts,
-                                                                 strict=True)})
-            if len(self._out_memo) >= self._MEMO_MAX:
-                self._out_memo.clear()
-            self._out_memo[key] = out
-        return out
-
-    def _first_output(self, memberships: dict[str, dict[str, float]]) -> float:
-        """The rule and defuzzification steps of ``evaluate_detailed`` for the first output,
-        from given memberships (without the per-rule bookkeeping)."""
-        spec = self.spec
-        first = next(iter(spec.outputs))
-        fired: list[tuple[str, float]] = []
-        for block in spec.rule_blocks:
-            if not block.enabled:
-                continue
-            for rule in block.rules:
-                degree = rule.weight * self._degree(rule.antecedent, memberships)
-                if not is_gt(degree, 0.0):
-                    continue
-                for concl in rule.conclusions:
-                    if concl.variable != first or not spec.outputs[first].enabled:
-                        continue
-                    d = degree
-                    for _ in range(concl.nots):
-                        d = 1.0 - d
-                    fired.append((concl.term, d))
-        return self._defuzzify(first, fired)
-
-    def _defuzzify(self, name: str, terms: list[tuple[str, float]]) -> float:
-        out = self.spec.outputs[name]
-        if not terms or not out.enabled or out.lock_previous \
-                or out.defuzzifier != "LargestOfMaximum":
-            return super()._defuzzify(name, terms)
-        if math.isfinite(self._values[name]):
-            self._previous[name] = self._values[name]
-        key = (name, tuple(terms))
-        hit = self._memo.get(key)
-        if hit is not None:
-            self._values[name] = hit
-            return hit
-        ys = np.zeros_like(self._grids[name])
-        for tname, degree in terms:
-            ys = np.fmax(ys, np.fmin(self._term_grids[(name, tname)], degree))
-        top = float(ys.max())
-        j = len(ys) - 1 - int(np.argmax(ys[::-1] == top))
-        tail = ys[j + 1:]
-        if math.isnan(top) or not bool(np.all(top - tail >= MACHEPS)):
-            result = _lom(self._grid_lists[name], ys.tolist(), out.maximum)
-        else:
-            result = self._grid_lists[name][j]
-        result = out.bound(result)
-        self._values[name] = result
-        if len(self._memo) >= self._MEMO_MAX:
-            self._memo.clear()
-        self._memo[key] = result
-        return result
+@dataclass(frozen=True)
+class _Compiled:
+    engine: CompiledEngine
+    i_err: int
+    i_speed: int
 
 
-_ENGINES: dict[Path, _FastLomEngine] = {}
+_ENGINES: dict[Path, _Compiled] = {}
 
 
-def _engine_for(config: EmicsConfig) -> _FastLomEngine:
-    """One parsed engine per rule base file (the fit replays thousands of times)."""
+def _engine_for(config: EmicsConfig) -> _Compiled:
+    """One lowered engine per rule base file (the fit replays thousands of times)."""
     path = Path(config.fll_path or SHIPPED_FLL)
     eng = _ENGINES.get(path)
     if eng is None:
-        loaded = _FastLomEngine.from_fll(path)
-        assert isinstance(loaded, _FastLomEngine)
-        eng = _ENGINES[path] = loaded
+        compiled = CompiledEngine.from_fll(path)
+        names = list(compiled.spec.inputs)
+        if sorted(names) != ["error", "speed"]:
+            raise ValueError(f"fll_path: rule base inputs must be 'error' and 'speed', got "
+                             f"{names}")
+        eng = _ENGINES[path] = _Compiled(compiled, names.index("error"), names.index("speed"))
     return eng
+
+
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the replay kernels; the seconds it took."""
+    return fuzzy_kernels.warm_up(_engine_for(EmicsConfig()).engine.arrays)
 
 
 def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
     """The times (s) a fresh switcher built from ``config`` switches at on ``inputs``: exactly
     what :func:`run_switcher` gives, without building a decision per tick (the filter,
-    warm-up, gating and lockout of ``FilteredSwitcher.update`` in one loop)."""
+    warm-up, gating and lockout of ``FilteredSwitcher.update`` and the fuzzy engine in one
+    compiled loop, :func:`ocu_server.switching.fuzzy_kernels.switch_ticks`)."""
     t, ev, cv, ga = inputs.at_rate(config.rate_hz)
     if not (np.all(np.isfinite(ev)) and np.all(np.isfinite(cv))):
         raise ValueError("non-finite switcher input in the replay")
     e_arr = np.abs(ev - cv)
     if config.error_clamp is not None:
         e_arr = np.minimum(e_arr, config.error_clamp)
-    gated_arr = ~ga if config.gate_on_goal else np.zeros(len(t), dtype=bool)
-    es, cmds, gated, ts = e_arr.tolist(), cv.tolist(), gated_arr.tolist(), t.tolist()
+    gated = ~ga if config.gate_on_goal else np.zeros(len(t), dtype=np.bool_)
     threshold = isinstance(config, ThresholdConfig)
     thr = config.threshold if isinstance(config, ThresholdConfig) else 0.0
-    if not threshold:
-        assert isinstance(config, EmicsConfig)
-        engine = _engine_for(config)
-        engine.restart()
-        if sorted(engine.input_names) != ["error", "speed"]:
-            raise ValueError(f"fll_path: rule base inputs must be 'error' and 'speed', got "
-                             f"{engine.input_names}")
-        output_of = engine.output_of
+    eng = _engine_for(config if isinstance(config, EmicsConfig) else EmicsConfig())
     alpha = config.effective_alpha
-    one_minus = 1.0 - alpha
-    warm_n = config.effective_warmup_ticks
-    lock_n = config.lockout_ticks
-    ema = warm_sum = 0.0
-    warm_count = lock_left = 0
-    restart = False
-    out: list[float] = []
-    for i in range(len(es)):
-        if lock_left > 0:
-            lock_left -= 1
-            if lock_left == 0:
-                restart = True
-            continue
-        if gated[i]:
-            continue
-        if restart:
-            restart = False
-            ema = warm_sum = 0.0
-            warm_count = 0
-        e = es[i]
-        if warm_count < warm_n:
-            warm_sum += e
-            warm_count += 1
-            ema = warm_sum / warm_n
-            continue
-        ema = alpha * e + one_minus * ema
-        if ema > thr if threshold else output_of(error=ema, speed=cmds[i]) > 0.0:
-            out.append(float(ts[i]))
-            lock_left = lock_n
-            if lock_n == 0:
-                ema = warm_sum = 0.0
-                warm_count = 0
-    return out
+    out = np.empty(len(t), dtype=np.int64)
+    count, status = fuzzy_kernels.switch_ticks(
+        np.ascontiguousarray(e_arr, dtype=np.float64), np.ascontiguousarray(cv, dtype=np.float64),
+        np.ascontiguousarray(gated, dtype=np.bool_), alpha, 1.0 - alpha,
+        config.effective_warmup_ticks, config.lockout_ticks, threshold, thr,
+        eng.engine.arrays, fuzzy_kernels.workspace(eng.engine.arrays), eng.i_err, eng.i_speed,
+        out)
+    if status != fuzzy_kernels.STATUS_OK:
+        raise_for(status)
+    times: list[float] = t[out[:count]].tolist()
+    return times
 
 
 def run_switcher(inputs: ReplayInputs, config: SwitcherConfig, keep_decisions: bool = True
