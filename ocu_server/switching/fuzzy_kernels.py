@@ -102,6 +102,10 @@ class EngineArrays(NamedTuple):
     grid_x: F64
     oterm_start: I64
     oterm_grid: F64
+    oterm_lo: I64  # the term's support on its grid: bins lo:hi are all its non-zero ones
+    oterm_hi: I64
+    oterm_peak: F64  # the largest grid membership of the term (NaN if its grid has a NaN)
+    oterm_sufmax: F64  # like oterm_grid: max(grid[i:]) of the term (NaN if any NaN)
     max_stack: int
     max_fired: int
 
@@ -239,61 +243,110 @@ def _fl_max(a: float, b: float) -> float:  # pragma: no cover - compiled
     return a if a > b else b
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _hedge(hedges: I64, lo: int, hi: int,
-           mu: float) -> tuple[float, bool]:  # pragma: no cover - compiled
-    """Apply ``hedges[lo:hi]`` (already in application order) to ``mu``; False = a
-    ``somewhat`` met a negative value (``math.sqrt`` raises in Python)."""
-    for k in range(lo, hi):
-        h = hedges[k]
-        if h == HEDGE_NOT:
-            mu = 1.0 - mu
-        elif h == HEDGE_VERY:
-            mu = mu * mu
-        else:
-            if mu < 0.0:
-                return mu, False
-            mu = math.sqrt(mu)
-    return mu, True
+@numba.njit(cache=True, nogil=True)
+def _lom_fast(e: EngineArrays, w: Workspace, o: int) -> tuple[bool, float]:  # pragma: no cover
+    """Largest of maximum without aggregating the bins: (True, x) when the exact shortcut
+    applies, else (False, NaN) and the caller runs the full scan.
+
+    With no NaN, the aggregate is Y_i = max(0, max_f min(g_fi, d_f)) (``fmin`` / ``fmax``
+    select one operand) and its maximum M = max(0, max_f min(peak_f, d_f)). The full scan
+    (``ymax`` starts at -1 and is always some Y <= M) takes the LAST bin j with Y_j == M =
+    the last bin where a term with min(peak_f, d_f) == M has g_fi >= M (a binary search on
+    the term's suffix maximum), and takes none after it if max_{i > j} Y_i = max(0, max_f
+    min(sufmax_f[j + 1], d_f)) is below M by at least the tolerance (``M - y`` is monotone
+    in y); then the result is x_j. All-zero aggregate: the scan ends on the last bin."""
+    g0 = e.out_grid_start[o]
+    n = e.out_grid_start[o + 1] - g0
+    nf = w.n_fired[o]
+    fired_term, fired_deg = w.fired_term, w.fired_deg
+    peak, suf, start = e.oterm_peak, e.oterm_sufmax, e.oterm_start
+    top = 0.0
+    for f in range(nf):
+        d = fired_deg[o, f]
+        pk = peak[fired_term[o, f]]
+        if d != d or pk != pk:
+            return False, math.nan
+        m = pk if pk < d else d
+        if m > top:
+            top = m
+    if top == 0.0:
+        return True, e.grid_x[g0 + n - 1]
+    last = -1
+    for f in range(nf):
+        d = fired_deg[o, f]
+        j = fired_term[o, f]
+        pk = peak[j]
+        if (pk if pk < d else d) != top:
+            continue
+        s0 = start[j]
+        lo, hi = 0, n  # suf[s0 + lo] >= top; the answer is in [lo, hi)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if suf[s0 + mid] >= top:
+                lo = mid
+            else:
+                hi = mid
+        if lo > last:
+            last = lo
+    if last < n - 1:
+        tail = 0.0
+        for f in range(nf):
+            d = fired_deg[o, f]
+            v = suf[start[fired_term[o, f]] + last + 1]
+            m = v if v < d else d
+            if m > tail:
+                tail = m
+        if not (top - tail >= MACHEPS):
+            return False, math.nan
+    return True, e.grid_x[g0 + last]
 
 
 @numba.njit(cache=True, nogil=True)
 def _defuzzify(e: EngineArrays, w: Workspace, o: int) -> tuple[float, int]:  # pragma: no cover
     """Aggregate output ``o``'s fired terms and defuzzify (before ``bound``)."""
-    g0, g1 = e.out_grid_start[o], e.out_grid_start[o + 1]
-    n = g1 - g0
-    ys = w.ys
+    kind = e.out_defuzz[o]
+    if kind == LOM:
+        found, x = _lom_fast(e, w, o)
+        if found:
+            return x, STATUS_OK
+    g0 = e.out_grid_start[o]
+    n = e.out_grid_start[o + 1] - g0
+    ys, grid_x = w.ys, e.grid_x
+    fired_term, fired_deg = w.fired_term, w.fired_deg
+    t_lo, t_hi, start, grid = e.oterm_lo, e.oterm_hi, e.oterm_start, e.oterm_grid
     for i in range(n):
         ys[i] = 0.0
     for f in range(w.n_fired[o]):
-        j = w.fired_term[o, f]
-        deg = w.fired_deg[o, f]
-        s = e.oterm_start[j]
-        for i in range(n):
-            g = e.oterm_grid[s + i]
+        j = fired_term[o, f]
+        deg = fired_deg[o, f]
+        s = start[j]
+        # Outside a term's support (grid exactly +-0) a bin changes at most the sign of a
+        # zero: skipped except for Centroid, whose sums could show that sign.
+        lo, hi = (0, n) if kind == CENTROID else (t_lo[j], t_hi[j])
+        for i in range(lo, hi):
+            g = grid[s + i]
             v = g if (g < deg or deg != deg) else deg  # np.fmin(g, deg)
             y = ys[i]
             ys[i] = y if (y > v or v != v) else v  # np.fmax(y, v)
-    kind = e.out_defuzz[o]
     if kind == LOM:
         ymax, xbest = -1.0, e.out_max[o]
         for i in range(n):
             y = ys[i]
             if _ge(y, ymax):
-                ymax, xbest = y, e.grid_x[g0 + i]
+                ymax, xbest = y, grid_x[g0 + i]
         return xbest, STATUS_OK
     if kind == SOM:
         ymax, xbest = -1.0, e.out_min[o]
         for i in range(n):
             y = ys[i]
             if _gt(y, ymax):
-                ymax, xbest = y, e.grid_x[g0 + i]
+                ymax, xbest = y, grid_x[g0 + i]
         return xbest, STATUS_OK
     if kind == MOM:
         ymax, xs_, xl_, plateau = -1.0, e.out_min[o], e.out_max[o], False
         for i in range(n):
             y = ys[i]
-            x = e.grid_x[g0 + i]
+            x = grid_x[g0 + i]
             if _gt(y, ymax):
                 ymax, xs_, xl_, plateau = y, x, x, True
             elif _eq(y, ymax) and plateau:
@@ -302,10 +355,10 @@ def _defuzzify(e: EngineArrays, w: Workspace, o: int) -> tuple[float, int]:  # p
                 plateau = False
         return (xl_ + xs_) / 2.0, STATUS_OK
     area = ys[0]
-    moment = ys[0] * e.grid_x[g0]
+    moment = ys[0] * grid_x[g0]
     for i in range(1, n):
         area = area + ys[i]
-        moment = moment + ys[i] * e.grid_x[g0 + i]
+        moment = moment + ys[i] * grid_x[g0 + i]
     if area == 0.0:
         return math.nan, STATUS_ZERO_AREA
     return moment / area, STATUS_OK
@@ -316,10 +369,12 @@ def _memo_hit(w: Workspace, o: int) -> bool:  # pragma: no cover - compiled
     m = w.memo_n[o]
     if m != w.n_fired[o]:
         return False
+    memo_term, memo_deg, fired_term, fired_deg = w.memo_term, w.memo_deg, w.fired_term, \
+        w.fired_deg
     for f in range(m):
-        if w.memo_term[o, f] != w.fired_term[o, f]:
+        if memo_term[o, f] != fired_term[o, f]:
             return False
-        a, b = w.memo_deg[o, f], w.fired_deg[o, f]
+        a, b = memo_deg[o, f], fired_deg[o, f]
         if not (a == b and math.copysign(1.0, a) == math.copysign(1.0, b)):
             return False
     return True
@@ -328,33 +383,50 @@ def _memo_hit(w: Workspace, o: int) -> bool:  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True)
 def evaluate(e: EngineArrays, w: Workspace) -> int:  # pragma: no cover - compiled
     """One engine evaluation of the inputs ``w.x``: the outputs into ``w.out`` (and the
-    lock-previous state updated), as ``FuzzyEngine.evaluate_detailed``; returns a status."""
-    for v in range(len(e.in_min)):
-        x = w.x[v]
-        if e.in_lock[v] and x == x:  # Variable.bound: min(max(x, lo), hi)
-            lo, hi = e.in_min[v], e.in_max[v]
+    lock-previous state updated), as ``FuzzyEngine.evaluate_detailed``; returns a status.
+
+    (Arrays are taken out of the tuples once, before the loops: a tuple field read inside a
+    loop costs a reference-count update each time.)"""
+    xin, mu_, stack = w.x, w.mu, w.stack
+    in_lock, in_min, in_max, in_start = e.in_lock, e.in_min, e.in_max, e.in_term_start
+    kinds, par, height = e.term_kind, e.term_par, e.term_height
+    for v in range(len(in_min)):
+        x = xin[v]
+        if in_lock[v] and x == x:  # Variable.bound: min(max(x, lo), hi)
+            lo, hi = in_min[v], in_max[v]
             m = lo if lo > x else x
             x = hi if hi < m else m
-        for j in range(e.in_term_start[v], e.in_term_start[v + 1]):
-            p = e.term_par
-            w.mu[j] = membership(e.term_kind[j], p[j, 0], p[j, 1], p[j, 2], p[j, 3],
-                                 e.term_height[j], x)
+        for j in range(in_start[v], in_start[v + 1]):
+            mu_[j] = membership(kinds[j], par[j, 0], par[j, 1], par[j, 2], par[j, 3],
+                                height[j], x)
     n_out = len(e.out_min)
+    n_fired, fired_term, fired_deg = w.n_fired, w.fired_term, w.fired_deg
     for o in range(n_out):
-        w.n_fired[o] = 0
-    stack = w.stack
-    for b in range(len(e.blk_first)):
-        first = e.blk_first[b]
+        n_fired[o] = 0
+    blk_first, blk_rules, blk_thr, blk_start = e.blk_first, e.blk_rules, e.blk_thr, e.blk_start
+    weight, prog_start, concl_start = e.rule_weight, e.rule_prog_start, e.rule_concl_start
+    ops, prog_term, ph_start, hedges = e.prog_op, e.prog_term, e.prog_hedge_start, e.hedges
+    c_out, c_term, ch_start, c_hedges = e.concl_out, e.concl_term, e.concl_hedge_start, \
+        e.concl_hedges
+    for b in range(len(blk_first)):
+        first = blk_first[b]
         n_trig = 0
-        for r in range(e.blk_start[b], e.blk_start[b + 1]):
+        for r in range(blk_start[b], blk_start[b + 1]):
             sp = 0
-            for k in range(e.rule_prog_start[r], e.rule_prog_start[r + 1]):
-                op = e.prog_op[k]
+            for k in range(prog_start[r], prog_start[r + 1]):
+                op = ops[k]
                 if op == OP_PROP:
-                    h0, h1 = e.prog_hedge_start[k], e.prog_hedge_start[k + 1]
-                    mu, ok = _hedge(e.hedges, h0, h1, w.mu[e.prog_term[k]])
-                    if not ok:
-                        return STATUS_SQRT
+                    mu = mu_[prog_term[k]]
+                    for q in range(ph_start[k], ph_start[k + 1]):  # hedges, in order
+                        h = hedges[q]
+                        if h == HEDGE_NOT:
+                            mu = 1.0 - mu
+                        elif h == HEDGE_VERY:
+                            mu = mu * mu
+                        elif mu < 0.0:  # somewhat: math.sqrt raises in Python
+                            return STATUS_SQRT
+                        else:
+                            mu = math.sqrt(mu)
                     stack[sp] = mu
                     sp += 1
                 elif op == OP_ZERO:
@@ -365,52 +437,61 @@ def evaluate(e: EngineArrays, w: Workspace) -> int:  # pragma: no cover - compil
                     sp -= 1
                     stack[sp - 1] = _fl_min(left, right) if op == OP_AND else \
                         _fl_max(left, right)
-            degree = e.rule_weight[r] * stack[0]
+            degree = weight[r] * stack[0]
             fires = _gt(degree, 0.0)
             if first:
-                fires = fires and n_trig < e.blk_rules[b] and _ge(degree, e.blk_thr[b])
+                fires = fires and n_trig < blk_rules[b] and _ge(degree, blk_thr[b])
             if not fires:
                 continue
             n_trig += 1
-            for c in range(e.rule_concl_start[r], e.rule_concl_start[r + 1]):
-                h0, h1 = e.concl_hedge_start[c], e.concl_hedge_start[c + 1]
-                d, ok = _hedge(e.concl_hedges, h0, h1, degree)
-                if not ok:
-                    return STATUS_SQRT
-                o = e.concl_out[c]
-                f = w.n_fired[o]
-                w.fired_term[o, f] = e.concl_term[c]
-                w.fired_deg[o, f] = d
-                w.n_fired[o] = f + 1
+            for c in range(concl_start[r], concl_start[r + 1]):
+                d = degree
+                for q in range(ch_start[c], ch_start[c + 1]):
+                    h = c_hedges[q]
+                    if h == HEDGE_NOT:
+                        d = 1.0 - d
+                    elif h == HEDGE_VERY:
+                        d = d * d
+                    elif d < 0.0:
+                        return STATUS_SQRT
+                    else:
+                        d = math.sqrt(d)
+                o = c_out[c]
+                f = n_fired[o]
+                fired_term[o, f] = c_term[c]
+                fired_deg[o, f] = d
+                n_fired[o] = f + 1
+    out, values, previous = w.out, w.values, w.previous
+    memo_n, memo_term, memo_deg, memo_val = w.memo_n, w.memo_term, w.memo_deg, w.memo_val
     for o in range(n_out):
         if not e.out_enabled[o]:
-            w.out[o] = w.values[o]
+            out[o] = values[o]
             continue
-        if math.isfinite(w.values[o]):
-            w.previous[o] = w.values[o]
-        if w.n_fired[o] > 0:
+        if math.isfinite(values[o]):
+            previous[o] = values[o]
+        if n_fired[o] > 0:
             if _memo_hit(w, o):
-                result = w.memo_val[o]
+                result = memo_val[o]
             else:
                 result, status = _defuzzify(e, w, o)
                 if status != STATUS_OK:
                     return status
-                m = w.n_fired[o]
+                m = n_fired[o]
                 for f in range(m):
-                    w.memo_term[o, f] = w.fired_term[o, f]
-                    w.memo_deg[o, f] = w.fired_deg[o, f]
-                w.memo_n[o] = m
-                w.memo_val[o] = result
-        elif e.out_lock_prev[o] and not math.isnan(w.previous[o]):
-            result = w.previous[o]
+                    memo_term[o, f] = fired_term[o, f]
+                    memo_deg[o, f] = fired_deg[o, f]
+                memo_n[o] = m
+                memo_val[o] = result
+        elif e.out_lock_prev[o] and not math.isnan(previous[o]):
+            result = previous[o]
         else:
             result = e.out_default[o]
         if e.out_lock[o] and result == result:
             lo, hi = e.out_min[o], e.out_max[o]
             m2 = lo if lo > result else result
             result = hi if hi < m2 else m2
-        w.values[o] = result
-        w.out[o] = result
+        values[o] = result
+        out[o] = result
     return STATUS_OK
 
 
@@ -423,6 +504,7 @@ def switch_ticks(es: F64, cmds: F64, gated: B1, alpha: float, one_minus: float, 
     ``out``; returns (how many, status). ``use_threshold``: decide ``E > thr`` (the threshold
     switcher), else ``output > 0.0`` of the engine with ``error`` = E (input ``i_err``) and
     ``speed`` = ``cmds[i]`` (input ``i_speed``). The engine state ``w`` must be restarted."""
+    xin, wout = w.x, w.out
     ema = 0.0
     warm_sum = 0.0
     warm_count = 0
@@ -452,12 +534,12 @@ def switch_ticks(es: F64, cmds: F64, gated: B1, alpha: float, one_minus: float, 
         if use_threshold:
             switch = ema > thr
         else:
-            w.x[i_err] = ema
-            w.x[i_speed] = cmds[i]
+            xin[i_err] = ema
+            xin[i_speed] = cmds[i]
             status = evaluate(e, w)
             if status != STATUS_OK:
                 return count, status
-            switch = w.out[0] > 0.0
+            switch = wout[0] > 0.0
         if switch:
             out[count] = i
             count += 1

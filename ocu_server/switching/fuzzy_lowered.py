@@ -19,6 +19,7 @@ exception type where the Python engine raises (``math.sqrt`` of a negative degre
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -73,12 +74,27 @@ def lower(spec: EngineSpec) -> fk.EngineArrays:
     out_start = [0]
     oterm_start: list[int] = []
     oterm_grid: list[float] = []
+    oterm_lo: list[int] = []
+    oterm_hi: list[int] = []
+    oterm_peak: list[float] = []
+    oterm_sufmax: list[float] = []
     for oname, out in spec.outputs.items():
         xs = _sample_grid(out).tolist()
         for tname, term in out.terms.items():
             oterm_index[(oname, tname)] = len(oterm_start)
             oterm_start.append(len(oterm_grid))
-            oterm_grid.extend(term.membership(x) for x in xs)
+            g = [term.membership(x) for x in xs]
+            nz = [i for i, v in enumerate(g) if v != 0.0]  # NaN counts as non-zero
+            oterm_lo.append(nz[0] if nz else 0)
+            oterm_hi.append(nz[-1] + 1 if nz else 0)
+            suf = list(g)
+            for i in range(len(suf) - 2, -1, -1):
+                suf[i] = max(suf[i], suf[i + 1])
+            if any(math.isnan(v) for v in g):
+                suf = [math.nan] * len(g)
+            oterm_peak.append(suf[0])
+            oterm_sufmax.extend(suf)
+            oterm_grid.extend(g)
         grid_x.extend(xs)
         out_start.append(len(grid_x))
 
@@ -160,7 +176,9 @@ def lower(spec: EngineSpec) -> fk.EngineArrays:
         out_lock_prev=_b1([o.lock_previous for o in outs]),
         out_defuzz=_i64([_DEFUZZ[str(o.defuzzifier)] for o in outs]),
         out_grid_start=_i64(out_start), grid_x=_f64(grid_x), oterm_start=_i64(oterm_start),
-        oterm_grid=_f64(oterm_grid), max_stack=max_stack,
+        oterm_grid=_f64(oterm_grid), oterm_lo=_i64(oterm_lo),
+        oterm_hi=_i64(oterm_hi), oterm_peak=_f64(oterm_peak),
+        oterm_sufmax=_f64(oterm_sufmax), max_stack=max_stack,
         max_fired=max(fired_per_out, default=0))
 
 
