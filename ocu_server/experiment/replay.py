@@ -295,7 +295,7 @@ def _engine_for(config: EmicsConfig) -> _Compiled:
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) the replay kernels; the seconds it took."""
-    return fuzzy_kernels.warm_up(_engine_for(EmicsConfig()).engine.arrays)
+    return fuzzy_kernels.warm_up(_engine_for(EmicsConfig()).engine.packed)
 
 
 def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
@@ -315,12 +315,13 @@ def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
     eng = _engine_for(config if isinstance(config, EmicsConfig) else EmicsConfig())
     alpha = config.effective_alpha
     out = np.empty(len(t), dtype=np.int64)
+    p = eng.engine.packed
+    w = fuzzy_kernels.workspace(p)
     count, status = fuzzy_kernels.switch_ticks(
         np.ascontiguousarray(e_arr, dtype=np.float64), np.ascontiguousarray(cv, dtype=np.float64),
         np.ascontiguousarray(gated, dtype=np.bool_), alpha, 1.0 - alpha,
-        config.effective_warmup_ticks, config.lockout_ticks, threshold, thr,
-        eng.engine.arrays, fuzzy_kernels.workspace(eng.engine.arrays), eng.i_err, eng.i_speed,
-        out)
+        config.effective_warmup_ticks, config.lockout_ticks, threshold, thr, p.ints, p.floats,
+        w.ints, w.floats, eng.i_err, eng.i_speed, out)
     if status != fuzzy_kernels.STATUS_OK:
         raise_for(status)
     times: list[float] = t[out[:count]].tolist()

@@ -110,38 +110,121 @@ class EngineArrays(NamedTuple):
     max_fired: int
 
 
-class Workspace(NamedTuple):
-    """Scratch and state of one engine: ``x`` the input values (in the spec's order),
-    ``out`` the outputs after :func:`evaluate`; ``values`` / ``previous`` the engine's
-    lock-previous state (NaN after a restart); the rest scratch and the memo."""
+# -- packing: everything in two arrays (a kernel reading a tuple's arrays pays a reference-
+# count update per array and call, which cost more than the engine itself) ----------------
 
-    x: F64
-    out: F64
-    values: F64
-    previous: F64
-    mu: F64
-    stack: F64
-    n_fired: I64
-    fired_term: I64
-    fired_deg: F64
-    ys: F64
-    memo_n: I64
-    memo_term: I64
-    memo_deg: F64
-    memo_val: F64
+#: EngineArrays fields stored in the int array ``ii`` / the float array ``ff`` (``term_par``
+#: row-major, 4 per term), in this order after the header
+_INT_FIELDS = ("in_lock", "in_term_start", "term_kind", "blk_first", "blk_rules", "blk_start",
+               "rule_prog_start", "rule_concl_start", "prog_op", "prog_term",
+               "prog_hedge_start", "hedges", "concl_out", "concl_term", "concl_hedges",
+               "concl_hedge_start", "out_enabled", "out_lock", "out_lock_prev", "out_defuzz",
+               "out_grid_start", "oterm_start", "oterm_lo", "oterm_hi")
+_FLOAT_FIELDS = ("in_min", "in_max", "term_par", "term_height", "blk_thr", "rule_weight",
+                 "out_min", "out_max", "out_default", "grid_x", "oterm_grid", "oterm_peak",
+                 "oterm_sufmax")
+#: workspace sections (float array ``wf`` / int array ``wi``): inputs ``x``, outputs ``out``,
+#: the lock-previous state ``values`` / ``previous``, scratch and the memo
+_WF_FIELDS = ("x", "out", "values", "previous", "mu", "stack", "fired_deg", "ys", "memo_deg",
+              "memo_val")
+_WI_FIELDS = ("n_fired", "fired_term", "memo_n", "memo_term")
+
+# Header of ``ii``: counts, then the offset of every section above (ints in ii, floats in ff,
+# workspace in wi / wf).
+(H_N_IN, H_N_OUT, H_N_BLK, H_NF, H_WF_SIZE, H_WI_SIZE,
+ H_IN_LOCK, H_IN_TERM_START, H_TERM_KIND, H_BLK_FIRST, H_BLK_RULES, H_BLK_START,
+ H_RULE_PROG_START, H_RULE_CONCL_START, H_PROG_OP, H_PROG_TERM, H_PROG_HEDGE_START, H_HEDGES,
+ H_CONCL_OUT, H_CONCL_TERM, H_CONCL_HEDGES, H_CONCL_HEDGE_START, H_OUT_ENABLED, H_OUT_LOCK,
+ H_OUT_LOCK_PREV, H_OUT_DEFUZZ, H_OUT_GRID_START, H_OTERM_START, H_OTERM_LO, H_OTERM_HI,
+ H_IN_MIN, H_IN_MAX, H_TERM_PAR, H_TERM_HEIGHT, H_BLK_THR, H_RULE_WEIGHT, H_OUT_MIN, H_OUT_MAX,
+ H_OUT_DEFAULT, H_GRID_X, H_OTERM_GRID, H_OTERM_PEAK, H_OTERM_SUFMAX,
+ H_X, H_OUT, H_VALUES, H_PREVIOUS, H_MU, H_STACK, H_FIRED_DEG, H_YS, H_MEMO_DEG, H_MEMO_VAL,
+ H_N_FIRED, H_FIRED_TERM, H_MEMO_N, H_MEMO_TERM, _HEADER) = range(58)
 
 
-def workspace(e: EngineArrays) -> Workspace:
-    """Fresh scratch and state for ``e`` (restarted engine, empty memo)."""
-    n_in, n_out = len(e.in_min), len(e.out_min)
+class Packed(NamedTuple):
+    """An engine packed for the kernels: ``ints`` (header + int sections; ``ii`` in the
+    kernels) and ``floats`` (``ff``)."""
+
+    ints: I64
+    floats: F64
+
+
+def pack(e: EngineArrays) -> Packed:
+    """Concatenate ``e``'s arrays into :class:`Packed` (see the header constants)."""
+    n_in, n_out, n_terms = len(e.in_min), len(e.out_min), len(e.term_kind)
     nf = max(e.max_fired, 1)
     res = int(np.max(np.diff(e.out_grid_start))) if n_out else 1
-    return Workspace(
-        np.zeros(n_in), np.full(n_out, np.nan), np.full(n_out, np.nan), np.full(n_out, np.nan),
-        np.zeros(max(len(e.term_kind), 1)), np.zeros(max(e.max_stack, 1)),
-        np.zeros(n_out, dtype=np.int64), np.zeros((n_out, nf), dtype=np.int64),
-        np.zeros((n_out, nf)), np.zeros(max(res, 1)), np.full(n_out, -1, dtype=np.int64),
-        np.zeros((n_out, nf), dtype=np.int64), np.zeros((n_out, nf)), np.zeros(n_out))
+    head = [0] * _HEADER
+    head[H_N_IN], head[H_N_OUT], head[H_N_BLK], head[H_NF] = n_in, n_out, len(e.blk_first), nf
+    ints: list[I64] = []
+    pos = _HEADER
+    for k, name in enumerate(_INT_FIELDS):
+        arr = np.asarray(getattr(e, name), dtype=np.int64).ravel()
+        head[H_IN_LOCK + k] = pos
+        ints.append(arr)
+        pos += len(arr)
+    floats: list[F64] = []
+    pos = 0
+    for k, name in enumerate(_FLOAT_FIELDS):
+        farr = np.asarray(getattr(e, name), dtype=np.float64).ravel()
+        head[H_IN_MIN + k] = pos
+        floats.append(farr)
+        pos += len(farr)
+    sizes = {"x": n_in, "out": n_out, "values": n_out, "previous": n_out,
+             "mu": max(n_terms, 1), "stack": max(e.max_stack, 1), "fired_deg": n_out * nf,
+             "ys": max(res, 1), "memo_deg": n_out * nf, "memo_val": n_out,
+             "n_fired": n_out, "fired_term": n_out * nf, "memo_n": n_out,
+             "memo_term": n_out * nf}
+    pos = 0
+    for k, name in enumerate(_WF_FIELDS):
+        head[H_X + k] = pos
+        pos += sizes[name]
+    head[H_WF_SIZE] = pos
+    pos = 0
+    for k, name in enumerate(_WI_FIELDS):
+        head[H_N_FIRED + k] = pos
+        pos += sizes[name]
+    head[H_WI_SIZE] = pos
+    return Packed(np.concatenate([np.asarray(head, dtype=np.int64), *ints]),
+                  np.concatenate([np.zeros(0), *floats]))
+
+
+class Workspace(NamedTuple):
+    """Scratch and state of one packed engine (``floats`` = ``wf``, ``ints`` = ``wi`` in the
+    kernels; sections in the header of ``ii``): inputs, outputs, the lock-previous state,
+    scratch and the memo."""
+
+    ints: I64
+    floats: F64
+
+
+def workspace(p: Packed) -> Workspace:
+    """Fresh scratch and state for ``p`` (restarted engine, empty memo)."""
+    w = Workspace(np.zeros(int(p.ints[H_WI_SIZE]), dtype=np.int64),
+                  np.zeros(int(p.ints[H_WF_SIZE])))
+    restart(p, w)
+    return w
+
+
+def restart(p: Packed, w: Workspace) -> None:
+    """Forget the lock-previous state (NaN) and the memo."""
+    n_out = int(p.ints[H_N_OUT])
+    for h in (H_OUT, H_VALUES, H_PREVIOUS):
+        w.floats[p.ints[h]:p.ints[h] + n_out] = np.nan
+    w.ints[p.ints[H_MEMO_N]:p.ints[H_MEMO_N] + n_out] = -1
+
+
+def inputs_of(p: Packed, w: Workspace) -> F64:
+    """The input-value section of ``w`` (a view; write the inputs here)."""
+    o = int(p.ints[H_X])
+    return w.floats[o:o + int(p.ints[H_N_IN])]
+
+
+def outputs_of(p: Packed, w: Workspace) -> F64:
+    """The output section of ``w`` after :func:`evaluate` (a view)."""
+    o = int(p.ints[H_OUT])
+    return w.floats[o:o + int(p.ints[H_N_OUT])]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -244,7 +327,8 @@ def _fl_max(a: float, b: float) -> float:  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def _lom_fast(e: EngineArrays, w: Workspace, o: int) -> tuple[bool, float]:  # pragma: no cover
+def _lom_fast(ii: I64, ff: F64, wi: I64, wf: F64, o: int
+              ) -> tuple[bool, float]:  # pragma: no cover - compiled
     """Largest of maximum without aggregating the bins: (True, x) when the exact shortcut
     applies, else (False, NaN) and the caller runs the full scan.
 
@@ -255,34 +339,36 @@ def _lom_fast(e: EngineArrays, w: Workspace, o: int) -> tuple[bool, float]:  # p
     the term's suffix maximum), and takes none after it if max_{i > j} Y_i = max(0, max_f
     min(sufmax_f[j + 1], d_f)) is below M by at least the tolerance (``M - y`` is monotone
     in y); then the result is x_j. All-zero aggregate: the scan ends on the last bin."""
-    g0 = e.out_grid_start[o]
-    n = e.out_grid_start[o + 1] - g0
-    nf = w.n_fired[o]
-    fired_term, fired_deg = w.fired_term, w.fired_deg
-    peak, suf, start = e.oterm_peak, e.oterm_sufmax, e.oterm_start
+    g0 = ii[ii[H_OUT_GRID_START] + o]
+    n = ii[ii[H_OUT_GRID_START] + o + 1] - g0
+    nf = wi[ii[H_N_FIRED] + o]
+    row = o * ii[H_NF]
+    o_ft, o_fd = ii[H_FIRED_TERM] + row, ii[H_FIRED_DEG] + row
+    o_peak, o_suf, o_start = ii[H_OTERM_PEAK], ii[H_OTERM_SUFMAX], ii[H_OTERM_START]
     top = 0.0
     for f in range(nf):
-        d = fired_deg[o, f]
-        pk = peak[fired_term[o, f]]
+        d = wf[o_fd + f]
+        pk = ff[o_peak + wi[o_ft + f]]
         if d != d or pk != pk:
             return False, math.nan
         m = pk if pk < d else d
         if m > top:
             top = m
+    o_x = ii[H_GRID_X] + g0
     if top == 0.0:
-        return True, e.grid_x[g0 + n - 1]
+        return True, ff[o_x + n - 1]
     last = -1
     for f in range(nf):
-        d = fired_deg[o, f]
-        j = fired_term[o, f]
-        pk = peak[j]
+        d = wf[o_fd + f]
+        j = wi[o_ft + f]
+        pk = ff[o_peak + j]
         if (pk if pk < d else d) != top:
             continue
-        s0 = start[j]
-        lo, hi = 0, n  # suf[s0 + lo] >= top; the answer is in [lo, hi)
+        s0 = o_suf + ii[o_start + j]
+        lo, hi = 0, n  # ff[s0 + lo] >= top; the answer is in [lo, hi)
         while hi - lo > 1:
             mid = (lo + hi) // 2
-            if suf[s0 + mid] >= top:
+            if ff[s0 + mid] >= top:
                 lo = mid
             else:
                 hi = mid
@@ -291,62 +377,66 @@ def _lom_fast(e: EngineArrays, w: Workspace, o: int) -> tuple[bool, float]:  # p
     if last < n - 1:
         tail = 0.0
         for f in range(nf):
-            d = fired_deg[o, f]
-            v = suf[start[fired_term[o, f]] + last + 1]
+            d = wf[o_fd + f]
+            v = ff[o_suf + ii[o_start + wi[o_ft + f]] + last + 1]
             m = v if v < d else d
             if m > tail:
                 tail = m
         if not (top - tail >= MACHEPS):
             return False, math.nan
-    return True, e.grid_x[g0 + last]
+    return True, ff[o_x + last]
 
 
 @numba.njit(cache=True, nogil=True)
-def _defuzzify(e: EngineArrays, w: Workspace, o: int) -> tuple[float, int]:  # pragma: no cover
+def _defuzzify(ii: I64, ff: F64, wi: I64, wf: F64, o: int
+               ) -> tuple[float, int]:  # pragma: no cover - compiled
     """Aggregate output ``o``'s fired terms and defuzzify (before ``bound``)."""
-    kind = e.out_defuzz[o]
+    kind = ii[ii[H_OUT_DEFUZZ] + o]
     if kind == LOM:
-        found, x = _lom_fast(e, w, o)
+        found, x = _lom_fast(ii, ff, wi, wf, o)
         if found:
             return x, STATUS_OK
-    g0 = e.out_grid_start[o]
-    n = e.out_grid_start[o + 1] - g0
-    ys, grid_x = w.ys, e.grid_x
-    fired_term, fired_deg = w.fired_term, w.fired_deg
-    t_lo, t_hi, start, grid = e.oterm_lo, e.oterm_hi, e.oterm_start, e.oterm_grid
+    g0 = ii[ii[H_OUT_GRID_START] + o]
+    n = ii[ii[H_OUT_GRID_START] + o + 1] - g0
+    o_x = ii[H_GRID_X] + g0
+    ys = ii[H_YS]
+    row = o * ii[H_NF]
+    o_ft, o_fd = ii[H_FIRED_TERM] + row, ii[H_FIRED_DEG] + row
+    o_lo, o_hi = ii[H_OTERM_LO], ii[H_OTERM_HI]
+    o_start, o_grid = ii[H_OTERM_START], ii[H_OTERM_GRID]
     for i in range(n):
-        ys[i] = 0.0
-    for f in range(w.n_fired[o]):
-        j = fired_term[o, f]
-        deg = fired_deg[o, f]
-        s = start[j]
+        wf[ys + i] = 0.0
+    for f in range(wi[ii[H_N_FIRED] + o]):
+        j = wi[o_ft + f]
+        deg = wf[o_fd + f]
+        s = o_grid + ii[o_start + j]
         # Outside a term's support (grid exactly +-0) a bin changes at most the sign of a
         # zero: skipped except for Centroid, whose sums could show that sign.
-        lo, hi = (0, n) if kind == CENTROID else (t_lo[j], t_hi[j])
+        lo, hi = (0, n) if kind == CENTROID else (ii[o_lo + j], ii[o_hi + j])
         for i in range(lo, hi):
-            g = grid[s + i]
+            g = ff[s + i]
             v = g if (g < deg or deg != deg) else deg  # np.fmin(g, deg)
-            y = ys[i]
-            ys[i] = y if (y > v or v != v) else v  # np.fmax(y, v)
+            y = wf[ys + i]
+            wf[ys + i] = y if (y > v or v != v) else v  # np.fmax(y, v)
     if kind == LOM:
-        ymax, xbest = -1.0, e.out_max[o]
+        ymax, xbest = -1.0, ff[ii[H_OUT_MAX] + o]
         for i in range(n):
-            y = ys[i]
+            y = wf[ys + i]
             if _ge(y, ymax):
-                ymax, xbest = y, grid_x[g0 + i]
+                ymax, xbest = y, ff[o_x + i]
         return xbest, STATUS_OK
     if kind == SOM:
-        ymax, xbest = -1.0, e.out_min[o]
+        ymax, xbest = -1.0, ff[ii[H_OUT_MIN] + o]
         for i in range(n):
-            y = ys[i]
+            y = wf[ys + i]
             if _gt(y, ymax):
-                ymax, xbest = y, grid_x[g0 + i]
+                ymax, xbest = y, ff[o_x + i]
         return xbest, STATUS_OK
     if kind == MOM:
-        ymax, xs_, xl_, plateau = -1.0, e.out_min[o], e.out_max[o], False
+        ymax, xs_, xl_, plateau = -1.0, ff[ii[H_OUT_MIN] + o], ff[ii[H_OUT_MAX] + o], False
         for i in range(n):
-            y = ys[i]
-            x = grid_x[g0 + i]
+            y = wf[ys + i]
+            x = ff[o_x + i]
             if _gt(y, ymax):
                 ymax, xs_, xl_, plateau = y, x, x, True
             elif _eq(y, ymax) and plateau:
@@ -354,71 +444,56 @@ def _defuzzify(e: EngineArrays, w: Workspace, o: int) -> tuple[float, int]:  # p
             elif _lt(y, ymax):
                 plateau = False
         return (xl_ + xs_) / 2.0, STATUS_OK
-    area = ys[0]
-    moment = ys[0] * grid_x[g0]
+    area = wf[ys]
+    moment = wf[ys] * ff[o_x]
     for i in range(1, n):
-        area = area + ys[i]
-        moment = moment + ys[i] * grid_x[g0 + i]
+        area = area + wf[ys + i]
+        moment = moment + wf[ys + i] * ff[o_x + i]
     if area == 0.0:
         return math.nan, STATUS_ZERO_AREA
     return moment / area, STATUS_OK
 
 
 @numba.njit(cache=True, nogil=True)
-def _memo_hit(w: Workspace, o: int) -> bool:  # pragma: no cover - compiled
-    m = w.memo_n[o]
-    if m != w.n_fired[o]:
-        return False
-    memo_term, memo_deg, fired_term, fired_deg = w.memo_term, w.memo_deg, w.fired_term, \
-        w.fired_deg
-    for f in range(m):
-        if memo_term[o, f] != fired_term[o, f]:
-            return False
-        a, b = memo_deg[o, f], fired_deg[o, f]
-        if not (a == b and math.copysign(1.0, a) == math.copysign(1.0, b)):
-            return False
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def evaluate(e: EngineArrays, w: Workspace) -> int:  # pragma: no cover - compiled
-    """One engine evaluation of the inputs ``w.x``: the outputs into ``w.out`` (and the
-    lock-previous state updated), as ``FuzzyEngine.evaluate_detailed``; returns a status.
-
-    (Arrays are taken out of the tuples once, before the loops: a tuple field read inside a
-    loop costs a reference-count update each time.)"""
-    xin, mu_, stack = w.x, w.mu, w.stack
-    in_lock, in_min, in_max, in_start = e.in_lock, e.in_min, e.in_max, e.in_term_start
-    kinds, par, height = e.term_kind, e.term_par, e.term_height
-    for v in range(len(in_min)):
-        x = xin[v]
-        if in_lock[v] and x == x:  # Variable.bound: min(max(x, lo), hi)
-            lo, hi = in_min[v], in_max[v]
+def evaluate(ii: I64, ff: F64, wi: I64, wf: F64) -> int:  # pragma: no cover
+    """One engine evaluation of the inputs (workspace section ``x``): the outputs into
+    section ``out`` (and the lock-previous state updated), as
+    ``FuzzyEngine.evaluate_detailed``; returns a status."""
+    o_xin, o_mu, stack = ii[H_X], ii[H_MU], ii[H_STACK]
+    o_lock, o_min, o_max, o_ts = ii[H_IN_LOCK], ii[H_IN_MIN], ii[H_IN_MAX], ii[H_IN_TERM_START]
+    o_kind, o_par, o_h = ii[H_TERM_KIND], ii[H_TERM_PAR], ii[H_TERM_HEIGHT]
+    for v in range(ii[H_N_IN]):
+        x = wf[o_xin + v]
+        if ii[o_lock + v] != 0 and x == x:  # Variable.bound: min(max(x, lo), hi)
+            lo, hi = ff[o_min + v], ff[o_max + v]
             m = lo if lo > x else x
             x = hi if hi < m else m
-        for j in range(in_start[v], in_start[v + 1]):
-            mu_[j] = membership(kinds[j], par[j, 0], par[j, 1], par[j, 2], par[j, 3],
-                                height[j], x)
-    n_out = len(e.out_min)
-    n_fired, fired_term, fired_deg = w.n_fired, w.fired_term, w.fired_deg
+        for j in range(ii[o_ts + v], ii[o_ts + v + 1]):
+            q = o_par + 4 * j
+            wf[o_mu + j] = membership(ii[o_kind + j], ff[q], ff[q + 1], ff[q + 2], ff[q + 3],
+                                      ff[o_h + j], x)
+    n_out, nf = ii[H_N_OUT], ii[H_NF]
+    o_nf, o_ft, o_fd = ii[H_N_FIRED], ii[H_FIRED_TERM], ii[H_FIRED_DEG]
     for o in range(n_out):
-        n_fired[o] = 0
-    blk_first, blk_rules, blk_thr, blk_start = e.blk_first, e.blk_rules, e.blk_thr, e.blk_start
-    weight, prog_start, concl_start = e.rule_weight, e.rule_prog_start, e.rule_concl_start
-    ops, prog_term, ph_start, hedges = e.prog_op, e.prog_term, e.prog_hedge_start, e.hedges
-    c_out, c_term, ch_start, c_hedges = e.concl_out, e.concl_term, e.concl_hedge_start, \
-        e.concl_hedges
-    for b in range(len(blk_first)):
-        first = blk_first[b]
+        wi[o_nf + o] = 0
+    o_bfirst, o_brules, o_bthr, o_bstart = ii[H_BLK_FIRST], ii[H_BLK_RULES], ii[H_BLK_THR], \
+        ii[H_BLK_START]
+    o_w, o_ps, o_cs = ii[H_RULE_WEIGHT], ii[H_RULE_PROG_START], ii[H_RULE_CONCL_START]
+    o_op, o_pt, o_phs, o_hed = ii[H_PROG_OP], ii[H_PROG_TERM], ii[H_PROG_HEDGE_START], \
+        ii[H_HEDGES]
+    o_cout, o_cterm, o_chs, o_ched = ii[H_CONCL_OUT], ii[H_CONCL_TERM], ii[H_CONCL_HEDGE_START], \
+        ii[H_CONCL_HEDGES]
+    for b in range(ii[H_N_BLK]):
+        first = ii[o_bfirst + b] != 0
         n_trig = 0
-        for r in range(blk_start[b], blk_start[b + 1]):
+        for r in range(ii[o_bstart + b], ii[o_bstart + b + 1]):
             sp = 0
-            for k in range(prog_start[r], prog_start[r + 1]):
-                op = ops[k]
+            for k in range(ii[o_ps + r], ii[o_ps + r + 1]):
+                op = ii[o_op + k]
                 if op == OP_PROP:
-                    mu = mu_[prog_term[k]]
-                    for q in range(ph_start[k], ph_start[k + 1]):  # hedges, in order
-                        h = hedges[q]
+                    mu = wf[o_mu + ii[o_pt + k]]
+                    for q in range(ii[o_phs + k], ii[o_phs + k + 1]):  # hedges, in order
+                        h = ii[o_hed + q]
                         if h == HEDGE_NOT:
                             mu = 1.0 - mu
                         elif h == HEDGE_VERY:
@@ -427,27 +502,27 @@ def evaluate(e: EngineArrays, w: Workspace) -> int:  # pragma: no cover - compil
                             return STATUS_SQRT
                         else:
                             mu = math.sqrt(mu)
-                    stack[sp] = mu
+                    wf[stack + sp] = mu
                     sp += 1
                 elif op == OP_ZERO:
-                    stack[sp] = 0.0
+                    wf[stack + sp] = 0.0
                     sp += 1
                 else:
-                    right, left = stack[sp - 1], stack[sp - 2]
+                    right, left = wf[stack + sp - 1], wf[stack + sp - 2]
                     sp -= 1
-                    stack[sp - 1] = _fl_min(left, right) if op == OP_AND else \
+                    wf[stack + sp - 1] = _fl_min(left, right) if op == OP_AND else \
                         _fl_max(left, right)
-            degree = weight[r] * stack[0]
+            degree = ff[o_w + r] * wf[stack]
             fires = _gt(degree, 0.0)
             if first:
-                fires = fires and n_trig < blk_rules[b] and _ge(degree, blk_thr[b])
+                fires = fires and n_trig < ii[o_brules + b] and _ge(degree, ff[o_bthr + b])
             if not fires:
                 continue
             n_trig += 1
-            for c in range(concl_start[r], concl_start[r + 1]):
+            for c in range(ii[o_cs + r], ii[o_cs + r + 1]):
                 d = degree
-                for q in range(ch_start[c], ch_start[c + 1]):
-                    h = c_hedges[q]
+                for q in range(ii[o_chs + c], ii[o_chs + c + 1]):
+                    h = ii[o_ched + q]
                     if h == HEDGE_NOT:
                         d = 1.0 - d
                     elif h == HEDGE_VERY:
@@ -456,55 +531,66 @@ def evaluate(e: EngineArrays, w: Workspace) -> int:  # pragma: no cover - compil
                         return STATUS_SQRT
                     else:
                         d = math.sqrt(d)
-                o = c_out[c]
-                f = n_fired[o]
-                fired_term[o, f] = c_term[c]
-                fired_deg[o, f] = d
-                n_fired[o] = f + 1
-    out, values, previous = w.out, w.values, w.previous
-    memo_n, memo_term, memo_deg, memo_val = w.memo_n, w.memo_term, w.memo_deg, w.memo_val
+                o = ii[o_cout + c]
+                f = wi[o_nf + o]
+                wi[o_ft + o * nf + f] = ii[o_cterm + c]
+                wf[o_fd + o * nf + f] = d
+                wi[o_nf + o] = f + 1
+    o_out, o_val, o_prev = ii[H_OUT], ii[H_VALUES], ii[H_PREVIOUS]
+    o_mn, o_mt, o_md, o_mv = ii[H_MEMO_N], ii[H_MEMO_TERM], ii[H_MEMO_DEG], ii[H_MEMO_VAL]
     for o in range(n_out):
-        if not e.out_enabled[o]:
-            out[o] = values[o]
+        value = wf[o_val + o]
+        if ii[ii[H_OUT_ENABLED] + o] == 0:
+            wf[o_out + o] = value
             continue
-        if math.isfinite(values[o]):
-            previous[o] = values[o]
-        if n_fired[o] > 0:
-            if _memo_hit(w, o):
-                result = memo_val[o]
+        if math.isfinite(value):
+            wf[o_prev + o] = value
+        m = wi[o_nf + o]
+        if m > 0:
+            hit = wi[o_mn + o] == m
+            if hit:
+                for f in range(m):
+                    a, b2 = wf[o_md + o * nf + f], wf[o_fd + o * nf + f]
+                    if wi[o_mt + o * nf + f] != wi[o_ft + o * nf + f] or not (
+                            a == b2 and math.copysign(1.0, a) == math.copysign(1.0, b2)):
+                        hit = False
+                        break
+            if hit:
+                result = wf[o_mv + o]
             else:
-                result, status = _defuzzify(e, w, o)
+                result, status = _defuzzify(ii, ff, wi, wf, o)
                 if status != STATUS_OK:
                     return status
-                m = n_fired[o]
                 for f in range(m):
-                    memo_term[o, f] = fired_term[o, f]
-                    memo_deg[o, f] = fired_deg[o, f]
-                memo_n[o] = m
-                memo_val[o] = result
-        elif e.out_lock_prev[o] and not math.isnan(previous[o]):
-            result = previous[o]
+                    wi[o_mt + o * nf + f] = wi[o_ft + o * nf + f]
+                    wf[o_md + o * nf + f] = wf[o_fd + o * nf + f]
+                wi[o_mn + o] = m
+                wf[o_mv + o] = result
+        elif ii[ii[H_OUT_LOCK_PREV] + o] != 0 and not math.isnan(wf[o_prev + o]):
+            result = wf[o_prev + o]
         else:
-            result = e.out_default[o]
-        if e.out_lock[o] and result == result:
-            lo, hi = e.out_min[o], e.out_max[o]
+            result = ff[ii[H_OUT_DEFAULT] + o]
+        if ii[ii[H_OUT_LOCK] + o] != 0 and result == result:
+            lo, hi = ff[ii[H_OUT_MIN] + o], ff[ii[H_OUT_MAX] + o]
             m2 = lo if lo > result else result
             result = hi if hi < m2 else m2
-        values[o] = result
-        out[o] = result
+        wf[o_val + o] = result
+        wf[o_out + o] = result
     return STATUS_OK
 
 
 @numba.njit(cache=True, nogil=True)
 def switch_ticks(es: F64, cmds: F64, gated: B1, alpha: float, one_minus: float, warm_n: int,
-                 lock_n: int, use_threshold: bool, thr: float, e: EngineArrays, w: Workspace,
-                 i_err: int, i_speed: int, out: I64) -> tuple[int, int]:  # pragma: no cover
+                 lock_n: int, use_threshold: bool, thr: float, ii: I64, ff: F64,
+                 wi: I64, wf: F64, i_err: int, i_speed: int,
+                 out: I64) -> tuple[int, int]:  # pragma: no cover - compiled
     """``replay.switch_times``' loop over switcher ticks ``i`` (raw error ``es[i]`` m/s,
     commanded speed ``cmds[i]`` m/s, ``gated[i]``): the indices of the switching ticks into
     ``out``; returns (how many, status). ``use_threshold``: decide ``E > thr`` (the threshold
-    switcher), else ``output > 0.0`` of the engine with ``error`` = E (input ``i_err``) and
-    ``speed`` = ``cmds[i]`` (input ``i_speed``). The engine state ``w`` must be restarted."""
-    xin, wout = w.x, w.out
+    switcher), else ``output > 0.0`` of the packed engine ``ii, ff`` with ``error`` = E (input
+    ``i_err``) and ``speed`` = ``cmds[i]`` (input ``i_speed``); its workspace ``wi, wf``
+    must be restarted."""
+    o_x, o_out = ii[H_X], ii[H_OUT]
     ema = 0.0
     warm_sum = 0.0
     warm_count = 0
@@ -534,12 +620,12 @@ def switch_ticks(es: F64, cmds: F64, gated: B1, alpha: float, one_minus: float, 
         if use_threshold:
             switch = ema > thr
         else:
-            xin[i_err] = ema
-            xin[i_speed] = cmds[i]
-            status = evaluate(e, w)
+            wf[o_x + i_err] = ema
+            wf[o_x + i_speed] = cmds[i]
+            status = evaluate(ii, ff, wi, wf)
             if status != STATUS_OK:
                 return count, status
-            switch = wout[0] > 0.0
+            switch = wf[o_out] > 0.0
         if switch:
             out[count] = i
             count += 1
@@ -554,17 +640,18 @@ def switch_ticks(es: F64, cmds: F64, gated: B1, alpha: float, one_minus: float, 
 _WARM = False
 
 
-def warm_up(e: EngineArrays) -> float:
-    """Compile (or load from numba's cache) the kernels, once per process, on ``e``; returns
+def warm_up(p: Packed) -> float:
+    """Compile (or load from numba's cache) the kernels, once per process, on ``p``; returns
     the seconds it took (0 after the first call)."""
     global _WARM
     if _WARM:
         return 0.0
     t0 = time.perf_counter()
-    w = workspace(e)
+    w = workspace(p)
     z = np.zeros(2)
-    switch_ticks(z, z, np.zeros(2, dtype=np.bool_), 0.5, 0.5, 1, 1, False, 0.0, e, w, 0,
-                 min(1, len(w.x) - 1), np.zeros(2, dtype=np.int64))
-    evaluate(e, workspace(e))
+    n_in = int(p.ints[H_N_IN])
+    switch_ticks(z, z, np.zeros(2, dtype=np.bool_), 0.5, 0.5, 1, 1, False, 0.0, p.ints, p.floats,
+                 w.ints, w.floats, 0, min(1, n_in - 1), np.zeros(2, dtype=np.int64))
+    evaluate(p.ints, p.floats, w.ints, w.floats)
     _WARM = True
     return time.perf_counter() - t0

@@ -198,8 +198,11 @@ class CompiledEngine:
     def __init__(self, spec: EngineSpec) -> None:
         self.spec = spec
         self.arrays = lower(spec)
+        self.packed = fk.pack(self.arrays)
         self._names = list(spec.inputs)
-        self._w = fk.workspace(self.arrays)
+        self._w = fk.workspace(self.packed)
+        self._x = fk.inputs_of(self.packed, self._w)
+        self._out = fk.outputs_of(self.packed, self._w)
 
     @classmethod
     def from_fll(cls, path: str | Path) -> CompiledEngine:
@@ -207,16 +210,16 @@ class CompiledEngine:
 
     def restart(self) -> None:
         """Forget the previous output values used by ``lock-previous``."""
-        self._w.values[:] = np.nan
-        self._w.previous[:] = np.nan
+        fk.restart(self.packed, self._w)
 
     def evaluate(self, **inputs: float) -> dict[str, float]:
         """All outputs for the given inputs (keyword = input variable; all of them)."""
         if sorted(inputs) != sorted(self._names):
             raise TypeError(f"inputs must be exactly {self._names}")
         for i, n in enumerate(self._names):
-            self._w.x[i] = float(inputs[n])
-        status = fk.evaluate(self.arrays, self._w)
+            self._x[i] = float(inputs[n])
+        p, w = self.packed, self._w
+        status = fk.evaluate(p.ints, p.floats, w.ints, w.floats)
         if status != fk.STATUS_OK:
             raise_for(status)
-        return {n: float(v) for n, v in zip(self.spec.outputs, self._w.out, strict=True)}
+        return {n: float(v) for n, v in zip(self.spec.outputs, self._out, strict=True)}
