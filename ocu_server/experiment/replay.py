@@ -66,6 +66,7 @@ from ocu_server.switching import (
     ThresholdConfig,
     ThresholdSwitcher,
     fuzzy_kernels,
+    fuzzy_lowered,
     policy_for,
 )
 from ocu_server.switching.fuzzy import SHIPPED_FLL
@@ -295,7 +296,7 @@ def _engine_for(config: EmicsConfig) -> _Compiled:
 
 def warm_up() -> float:
     """Compile (or load from numba's cache) the replay kernels; the seconds it took."""
-    return fuzzy_kernels.warm_up(_engine_for(EmicsConfig()).engine.packed)
+    return fuzzy_lowered.warm_up(_engine_for(EmicsConfig()).engine)
 
 
 def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
@@ -316,7 +317,7 @@ def switch_times(inputs: ReplayInputs, config: SwitcherConfig) -> list[float]:
     alpha = config.effective_alpha
     out = np.empty(len(t), dtype=np.int64)
     p = eng.engine.packed
-    w = fuzzy_kernels.workspace(p)
+    w = fuzzy_lowered.workspace(p)
     count, status = fuzzy_kernels.switch_ticks(
         np.ascontiguousarray(e_arr, dtype=np.float64), np.ascontiguousarray(cv, dtype=np.float64),
         np.ascontiguousarray(gated, dtype=np.bool_), alpha, 1.0 - alpha,

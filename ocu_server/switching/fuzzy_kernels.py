@@ -1,7 +1,7 @@
 """Compiled (numba) Mamdani engine and the filtered switcher's replay loop.
 
 :func:`evaluate` is :meth:`FuzzyEngine.evaluate_detailed`'s ``outputs`` for an engine lowered
-to flat arrays (:class:`EngineArrays`, built by :mod:`ocu_server.switching.fuzzy_lowered`),
+and packed into flat arrays by :mod:`ocu_server.switching.fuzzy_lowered` (layout below),
 and :func:`switch_ticks` is ``replay.switch_times``' loop (EMA filter, warm-up, goal gating,
 lockout and the filter restart after it, decision ``output > 0`` or ``E > threshold``) with
 that engine inside. Both are EXACT, i.e. bit-identical to the Python code they replace:
@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import time
-from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -56,78 +55,10 @@ LOM, SOM, MOM, CENTROID = 0, 1, 2, 3
 STATUS_OK, STATUS_SQRT, STATUS_ZERO_AREA = 0, 1, 2
 
 
-class EngineArrays(NamedTuple):
-    """An :class:`~ocu_server.switching.fll.EngineSpec` as flat arrays.
-
-    Input terms are numbered globally (variable ``v`` owns ``in_term_start[v]:
-    in_term_start[v + 1]``); rules of the ENABLED blocks only, in order (block ``b`` owns
-    ``blk_start[b]:blk_start[b + 1]``); each rule's antecedent is a postfix program
-    (``prog_*``, rule ``r`` owns ``rule_prog_start[r]:rule_prog_start[r + 1]``) whose
-    propositions carry their hedges (``hedges[prog_hedge_start[k]:prog_hedge_start[k + 1]]``);
-    conclusions on enabled outputs only (``concl_*``, hedges likewise in ``concl_hedges``);
-    output ``o`` samples ``grid_x[out_grid_start[o]:out_grid_start[o + 1]]`` and its term
-    ``j`` (numbered globally) has the memberships ``oterm_grid[oterm_start[j]:...]`` there
-    (same length)."""
-
-    in_lock: B1
-    in_min: F64
-    in_max: F64
-    in_term_start: I64
-    term_kind: I64
-    term_par: F64  # (n_terms, 4): a, b, c, d (Ramp / Rectangle: start, end, 0, 0)
-    term_height: F64
-    blk_first: B1
-    blk_rules: I64
-    blk_thr: F64
-    blk_start: I64
-    rule_weight: F64
-    rule_prog_start: I64
-    rule_concl_start: I64
-    prog_op: I64
-    prog_term: I64
-    prog_hedge_start: I64
-    hedges: I64
-    concl_out: I64
-    concl_term: I64
-    concl_hedges: I64
-    concl_hedge_start: I64
-    out_enabled: B1
-    out_lock: B1
-    out_min: F64
-    out_max: F64
-    out_default: F64
-    out_lock_prev: B1
-    out_defuzz: I64
-    out_grid_start: I64
-    grid_x: F64
-    oterm_start: I64
-    oterm_grid: F64
-    oterm_lo: I64  # the term's support on its grid: bins lo:hi are all its non-zero ones
-    oterm_hi: I64
-    oterm_peak: F64  # the largest grid membership of the term (NaN if its grid has a NaN)
-    oterm_sufmax: F64  # like oterm_grid: max(grid[i:]) of the term (NaN if any NaN)
-    max_stack: int
-    max_fired: int
-
-
-# -- packing: everything in two arrays (a kernel reading a tuple's arrays pays a reference-
-# count update per array and call, which cost more than the engine itself) ----------------
-
-#: EngineArrays fields stored in the int array ``ii`` / the float array ``ff`` (``term_par``
-#: row-major, 4 per term), in this order after the header
-_INT_FIELDS = ("in_lock", "in_term_start", "term_kind", "blk_first", "blk_rules", "blk_start",
-               "rule_prog_start", "rule_concl_start", "prog_op", "prog_term",
-               "prog_hedge_start", "hedges", "concl_out", "concl_term", "concl_hedges",
-               "concl_hedge_start", "out_enabled", "out_lock", "out_lock_prev", "out_defuzz",
-               "out_grid_start", "oterm_start", "oterm_lo", "oterm_hi")
-_FLOAT_FIELDS = ("in_min", "in_max", "term_par", "term_height", "blk_thr", "rule_weight",
-                 "out_min", "out_max", "out_default", "grid_x", "oterm_grid", "oterm_peak",
-                 "oterm_sufmax")
-#: workspace sections (float array ``wf`` / int array ``wi``): inputs ``x``, outputs ``out``,
-#: the lock-previous state ``values`` / ``previous``, scratch and the memo
-_WF_FIELDS = ("x", "out", "values", "previous", "mu", "stack", "fired_deg", "ys", "memo_deg",
-              "memo_val")
-_WI_FIELDS = ("n_fired", "fired_term", "memo_n", "memo_term")
+# -- layout of the packed engine (built by fuzzy_lowered.pack) ------------------------------
+# Everything is in two arrays, ``ii`` (int64) and ``ff`` (float64), and the workspace in two,
+# ``wi`` / ``wf``: a kernel reading a tuple of arrays pays a reference-count update per array
+# and call, which cost more than the engine itself.
 
 # Header of ``ii``: counts, then the offset of every section above (ints in ii, floats in ff,
 # workspace in wi / wf).
@@ -140,91 +71,6 @@ _WI_FIELDS = ("n_fired", "fired_term", "memo_n", "memo_term")
  H_OUT_DEFAULT, H_GRID_X, H_OTERM_GRID, H_OTERM_PEAK, H_OTERM_SUFMAX,
  H_X, H_OUT, H_VALUES, H_PREVIOUS, H_MU, H_STACK, H_FIRED_DEG, H_YS, H_MEMO_DEG, H_MEMO_VAL,
  H_N_FIRED, H_FIRED_TERM, H_MEMO_N, H_MEMO_TERM, _HEADER) = range(58)
-
-
-class Packed(NamedTuple):
-    """An engine packed for the kernels: ``ints`` (header + int sections; ``ii`` in the
-    kernels) and ``floats`` (``ff``)."""
-
-    ints: I64
-    floats: F64
-
-
-def pack(e: EngineArrays) -> Packed:
-    """Concatenate ``e``'s arrays into :class:`Packed` (see the header constants)."""
-    n_in, n_out, n_terms = len(e.in_min), len(e.out_min), len(e.term_kind)
-    nf = max(e.max_fired, 1)
-    res = int(np.max(np.diff(e.out_grid_start))) if n_out else 1
-    head = [0] * _HEADER
-    head[H_N_IN], head[H_N_OUT], head[H_N_BLK], head[H_NF] = n_in, n_out, len(e.blk_first), nf
-    ints: list[I64] = []
-    pos = _HEADER
-    for k, name in enumerate(_INT_FIELDS):
-        arr = np.asarray(getattr(e, name), dtype=np.int64).ravel()
-        head[H_IN_LOCK + k] = pos
-        ints.append(arr)
-        pos += len(arr)
-    floats: list[F64] = []
-    pos = 0
-    for k, name in enumerate(_FLOAT_FIELDS):
-        farr = np.asarray(getattr(e, name), dtype=np.float64).ravel()
-        head[H_IN_MIN + k] = pos
-        floats.append(farr)
-        pos += len(farr)
-    sizes = {"x": n_in, "out": n_out, "values": n_out, "previous": n_out,
-             "mu": max(n_terms, 1), "stack": max(e.max_stack, 1), "fired_deg": n_out * nf,
-             "ys": max(res, 1), "memo_deg": n_out * nf, "memo_val": n_out,
-             "n_fired": n_out, "fired_term": n_out * nf, "memo_n": n_out,
-             "memo_term": n_out * nf}
-    pos = 0
-    for k, name in enumerate(_WF_FIELDS):
-        head[H_X + k] = pos
-        pos += sizes[name]
-    head[H_WF_SIZE] = pos
-    pos = 0
-    for k, name in enumerate(_WI_FIELDS):
-        head[H_N_FIRED + k] = pos
-        pos += sizes[name]
-    head[H_WI_SIZE] = pos
-    return Packed(np.concatenate([np.asarray(head, dtype=np.int64), *ints]),
-                  np.concatenate([np.zeros(0), *floats]))
-
-
-class Workspace(NamedTuple):
-    """Scratch and state of one packed engine (``floats`` = ``wf``, ``ints`` = ``wi`` in the
-    kernels; sections in the header of ``ii``): inputs, outputs, the lock-previous state,
-    scratch and the memo."""
-
-    ints: I64
-    floats: F64
-
-
-def workspace(p: Packed) -> Workspace:
-    """Fresh scratch and state for ``p`` (restarted engine, empty memo)."""
-    w = Workspace(np.zeros(int(p.ints[H_WI_SIZE]), dtype=np.int64),
-                  np.zeros(int(p.ints[H_WF_SIZE])))
-    restart(p, w)
-    return w
-
-
-def restart(p: Packed, w: Workspace) -> None:
-    """Forget the lock-previous state (NaN) and the memo."""
-    n_out = int(p.ints[H_N_OUT])
-    for h in (H_OUT, H_VALUES, H_PREVIOUS):
-        w.floats[p.ints[h]:p.ints[h] + n_out] = np.nan
-    w.ints[p.ints[H_MEMO_N]:p.ints[H_MEMO_N] + n_out] = -1
-
-
-def inputs_of(p: Packed, w: Workspace) -> F64:
-    """The input-value section of ``w`` (a view; write the inputs here)."""
-    o = int(p.ints[H_X])
-    return w.floats[o:o + int(p.ints[H_N_IN])]
-
-
-def outputs_of(p: Packed, w: Workspace) -> F64:
-    """The output section of ``w`` after :func:`evaluate` (a view)."""
-    o = int(p.ints[H_OUT])
-    return w.floats[o:o + int(p.ints[H_N_OUT])]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -640,18 +486,17 @@ def switch_ticks(es: F64, cmds: F64, gated: B1, alpha: float, one_minus: float, 
 _WARM = False
 
 
-def warm_up(p: Packed) -> float:
-    """Compile (or load from numba's cache) the kernels, once per process, on ``p``; returns
-    the seconds it took (0 after the first call)."""
+def warm_up(ii: I64, ff: F64, wi: I64, wf: F64) -> float:
+    """Compile (or load from numba's cache) the kernels, once per process, on a packed engine
+    and its workspace (which is used as scratch: restart it afterwards); returns the seconds
+    it took (0 after the first call)."""
     global _WARM
     if _WARM:
         return 0.0
     t0 = time.perf_counter()
-    w = workspace(p)
     z = np.zeros(2)
-    n_in = int(p.ints[H_N_IN])
-    switch_ticks(z, z, np.zeros(2, dtype=np.bool_), 0.5, 0.5, 1, 1, False, 0.0, p.ints, p.floats,
-                 w.ints, w.floats, 0, min(1, n_in - 1), np.zeros(2, dtype=np.int64))
-    evaluate(p.ints, p.floats, w.ints, w.floats)
+    switch_ticks(z, z, np.zeros(2, dtype=np.bool_), 0.5, 0.5, 1, 1, False, 0.0, ii, ff, wi, wf,
+                 0, min(1, int(ii[H_N_IN]) - 1), np.zeros(2, dtype=np.int64))
+    evaluate(ii, ff, wi, wf)
     _WARM = True
     return time.perf_counter() - t0

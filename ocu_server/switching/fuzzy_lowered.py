@@ -1,7 +1,7 @@
 """An FLL engine lowered to flat arrays for the compiled kernels (:mod:`.fuzzy_kernels`).
 
 :func:`lower` turns an :class:`~ocu_server.switching.fll.EngineSpec` into
-:class:`~ocu_server.switching.fuzzy_kernels.EngineArrays`: term kind codes and parameters,
+:class:`EngineArrays`: term kind codes and parameters,
 each rule's antecedent as a postfix program (``and`` / ``or`` / propositions with their
 hedges in application order; a proposition on a disabled input is the constant 0, as in
 :class:`~ocu_server.switching.fuzzy.FuzzyEngine`), the enabled blocks' rules with their
@@ -9,6 +9,10 @@ weights and activation (General, or First(n, threshold)), and per output the bin
 and its terms' memberships there, computed by the SAME ``Term.membership`` calls the Python
 engine makes (so the grids are identical). Conclusions on a disabled output and rules of a
 disabled block are left out: the Python engine computes nothing for them either.
+
+:func:`pack` then concatenates those arrays into the two the kernels read (:class:`Packed`:
+a header of section offsets, then the int and the float sections; layout constants ``H_*``
+in :mod:`.fuzzy_kernels`), and :func:`workspace` makes an engine's scratch and state.
 
 :class:`CompiledEngine` wraps one lowered engine with its state (lock-previous) for callers
 and tests: ``CompiledEngine(spec).evaluate(**inputs)`` equals
@@ -21,12 +25,33 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from ocu_server.switching import fuzzy_kernels as fk
 from ocu_server.switching.fll import EngineSpec, Expression, Operator, Proposition, parse_fll
 from ocu_server.switching.fuzzy import _sample_grid
+from ocu_server.switching.fuzzy_kernels import (
+    _HEADER,
+    B1,
+    F64,
+    H_IN_LOCK,
+    H_IN_MIN,
+    H_MEMO_N,
+    H_N_BLK,
+    H_N_FIRED,
+    H_N_IN,
+    H_N_OUT,
+    H_NF,
+    H_OUT,
+    H_PREVIOUS,
+    H_VALUES,
+    H_WF_SIZE,
+    H_WI_SIZE,
+    H_X,
+    I64,
+)
 from ocu_server.switching.fuzzy_terms import Ramp, Rectangle, Trapezoid, Triangle
 
 _KIND = {Triangle: fk.TRIANGLE, Trapezoid: fk.TRAPEZOID, Ramp: fk.RAMP,
@@ -36,19 +61,174 @@ _DEFUZZ = {"LargestOfMaximum": fk.LOM, "SmallestOfMaximum": fk.SOM, "MeanOfMaxim
            "Centroid": fk.CENTROID}
 
 
-def _i64(v: list[int]) -> fk.I64:
+class EngineArrays(NamedTuple):
+    """An :class:`~ocu_server.switching.fll.EngineSpec` as flat arrays.
+
+    Input terms are numbered globally (variable ``v`` owns ``in_term_start[v]:
+    in_term_start[v + 1]``); rules of the ENABLED blocks only, in order (block ``b`` owns
+    ``blk_start[b]:blk_start[b + 1]``); each rule's antecedent is a postfix program
+    (``prog_*``, rule ``r`` owns ``rule_prog_start[r]:rule_prog_start[r + 1]``) whose
+    propositions carry their hedges (``hedges[prog_hedge_start[k]:prog_hedge_start[k + 1]]``);
+    conclusions on enabled outputs only (``concl_*``, hedges likewise in ``concl_hedges``);
+    output ``o`` samples ``grid_x[out_grid_start[o]:out_grid_start[o + 1]]`` and its term
+    ``j`` (numbered globally) has the memberships ``oterm_grid[oterm_start[j]:...]`` there
+    (same length)."""
+
+    in_lock: B1
+    in_min: F64
+    in_max: F64
+    in_term_start: I64
+    term_kind: I64
+    term_par: F64  # (n_terms, 4): a, b, c, d (Ramp / Rectangle: start, end, 0, 0)
+    term_height: F64
+    blk_first: B1
+    blk_rules: I64
+    blk_thr: F64
+    blk_start: I64
+    rule_weight: F64
+    rule_prog_start: I64
+    rule_concl_start: I64
+    prog_op: I64
+    prog_term: I64
+    prog_hedge_start: I64
+    hedges: I64
+    concl_out: I64
+    concl_term: I64
+    concl_hedges: I64
+    concl_hedge_start: I64
+    out_enabled: B1
+    out_lock: B1
+    out_min: F64
+    out_max: F64
+    out_default: F64
+    out_lock_prev: B1
+    out_defuzz: I64
+    out_grid_start: I64
+    grid_x: F64
+    oterm_start: I64
+    oterm_grid: F64
+    oterm_lo: I64  # the term's support on its grid: bins lo:hi are all its non-zero ones
+    oterm_hi: I64
+    oterm_peak: F64  # the largest grid membership of the term (NaN if its grid has a NaN)
+    oterm_sufmax: F64  # like oterm_grid: max(grid[i:]) of the term (NaN if any NaN)
+    max_stack: int
+    max_fired: int
+
+
+#: EngineArrays fields stored in the int array ``ii`` / the float array ``ff`` (``term_par``
+#: row-major, 4 per term), in this order after the header
+_INT_FIELDS = ("in_lock", "in_term_start", "term_kind", "blk_first", "blk_rules", "blk_start",
+               "rule_prog_start", "rule_concl_start", "prog_op", "prog_term",
+               "prog_hedge_start", "hedges", "concl_out", "concl_term", "concl_hedges",
+               "concl_hedge_start", "out_enabled", "out_lock", "out_lock_prev", "out_defuzz",
+               "out_grid_start", "oterm_start", "oterm_lo", "oterm_hi")
+_FLOAT_FIELDS = ("in_min", "in_max", "term_par", "term_height", "blk_thr", "rule_weight",
+                 "out_min", "out_max", "out_default", "grid_x", "oterm_grid", "oterm_peak",
+                 "oterm_sufmax")
+#: workspace sections (float array ``wf`` / int array ``wi``): inputs ``x``, outputs ``out``,
+#: the lock-previous state ``values`` / ``previous``, scratch and the memo
+_WF_FIELDS = ("x", "out", "values", "previous", "mu", "stack", "fired_deg", "ys", "memo_deg",
+              "memo_val")
+_WI_FIELDS = ("n_fired", "fired_term", "memo_n", "memo_term")
+
+class Packed(NamedTuple):
+    """An engine packed for the kernels: ``ints`` (header + int sections; ``ii`` in the
+    kernels) and ``floats`` (``ff``)."""
+
+    ints: I64
+    floats: F64
+
+
+def pack(e: EngineArrays) -> Packed:
+    """Concatenate ``e``'s arrays into :class:`Packed` (see the header constants)."""
+    n_in, n_out, n_terms = len(e.in_min), len(e.out_min), len(e.term_kind)
+    nf = max(e.max_fired, 1)
+    res = int(np.max(np.diff(e.out_grid_start))) if n_out else 1
+    head = [0] * _HEADER
+    head[H_N_IN], head[H_N_OUT], head[H_N_BLK], head[H_NF] = n_in, n_out, len(e.blk_first), nf
+    ints: list[I64] = []
+    pos = _HEADER
+    for k, name in enumerate(_INT_FIELDS):
+        arr = np.asarray(getattr(e, name), dtype=np.int64).ravel()
+        head[H_IN_LOCK + k] = pos
+        ints.append(arr)
+        pos += len(arr)
+    floats: list[F64] = []
+    pos = 0
+    for k, name in enumerate(_FLOAT_FIELDS):
+        farr = np.asarray(getattr(e, name), dtype=np.float64).ravel()
+        head[H_IN_MIN + k] = pos
+        floats.append(farr)
+        pos += len(farr)
+    sizes = {"x": n_in, "out": n_out, "values": n_out, "previous": n_out,
+             "mu": max(n_terms, 1), "stack": max(e.max_stack, 1), "fired_deg": n_out * nf,
+             "ys": max(res, 1), "memo_deg": n_out * nf, "memo_val": n_out,
+             "n_fired": n_out, "fired_term": n_out * nf, "memo_n": n_out,
+             "memo_term": n_out * nf}
+    pos = 0
+    for k, name in enumerate(_WF_FIELDS):
+        head[H_X + k] = pos
+        pos += sizes[name]
+    head[H_WF_SIZE] = pos
+    pos = 0
+    for k, name in enumerate(_WI_FIELDS):
+        head[H_N_FIRED + k] = pos
+        pos += sizes[name]
+    head[H_WI_SIZE] = pos
+    return Packed(np.concatenate([np.asarray(head, dtype=np.int64), *ints]),
+                  np.concatenate([np.zeros(0), *floats]))
+
+
+class Workspace(NamedTuple):
+    """Scratch and state of one packed engine (``floats`` = ``wf``, ``ints`` = ``wi`` in the
+    kernels; sections in the header of ``ii``): inputs, outputs, the lock-previous state,
+    scratch and the memo."""
+
+    ints: I64
+    floats: F64
+
+
+def workspace(p: Packed) -> Workspace:
+    """Fresh scratch and state for ``p`` (restarted engine, empty memo)."""
+    w = Workspace(np.zeros(int(p.ints[H_WI_SIZE]), dtype=np.int64),
+                  np.zeros(int(p.ints[H_WF_SIZE])))
+    restart(p, w)
+    return w
+
+
+def restart(p: Packed, w: Workspace) -> None:
+    """Forget the lock-previous state (NaN) and the memo."""
+    n_out = int(p.ints[H_N_OUT])
+    for h in (H_OUT, H_VALUES, H_PREVIOUS):
+        w.floats[p.ints[h]:p.ints[h] + n_out] = np.nan
+    w.ints[p.ints[H_MEMO_N]:p.ints[H_MEMO_N] + n_out] = -1
+
+
+def inputs_of(p: Packed, w: Workspace) -> F64:
+    """The input-value section of ``w`` (a view; write the inputs here)."""
+    o = int(p.ints[H_X])
+    return w.floats[o:o + int(p.ints[H_N_IN])]
+
+
+def outputs_of(p: Packed, w: Workspace) -> F64:
+    """The output section of ``w`` after :func:`evaluate` (a view)."""
+    o = int(p.ints[H_OUT])
+    return w.floats[o:o + int(p.ints[H_N_OUT])]
+
+
+def _i64(v: list[int]) -> I64:
     return np.asarray(v, dtype=np.int64).reshape(len(v))
 
 
-def _f64(v: list[float]) -> fk.F64:
+def _f64(v: list[float]) -> F64:
     return np.asarray(v, dtype=np.float64).reshape(len(v))
 
 
-def _b1(v: list[bool]) -> fk.B1:
+def _b1(v: list[bool]) -> B1:
     return np.asarray(v, dtype=np.bool_).reshape(len(v))
 
 
-def lower(spec: EngineSpec) -> fk.EngineArrays:
+def lower(spec: EngineSpec) -> EngineArrays:
     """The flat-array form of ``spec`` (see the module docstring)."""
     term_index: dict[tuple[str, str], int] = {}
     kinds: list[int] = []
@@ -159,7 +339,7 @@ def lower(spec: EngineSpec) -> fk.EngineArrays:
 
     ins = list(spec.inputs.values())
     outs = list(spec.outputs.values())
-    return fk.EngineArrays(
+    return EngineArrays(
         in_lock=_b1([v.lock_range for v in ins]), in_min=_f64([v.minimum for v in ins]),
         in_max=_f64([v.maximum for v in ins]), in_term_start=_i64(in_start),
         term_kind=_i64(kinds),
@@ -198,11 +378,11 @@ class CompiledEngine:
     def __init__(self, spec: EngineSpec) -> None:
         self.spec = spec
         self.arrays = lower(spec)
-        self.packed = fk.pack(self.arrays)
+        self.packed = pack(self.arrays)
         self._names = list(spec.inputs)
-        self._w = fk.workspace(self.packed)
-        self._x = fk.inputs_of(self.packed, self._w)
-        self._out = fk.outputs_of(self.packed, self._w)
+        self._w = workspace(self.packed)
+        self._x = inputs_of(self.packed, self._w)
+        self._out = outputs_of(self.packed, self._w)
 
     @classmethod
     def from_fll(cls, path: str | Path) -> CompiledEngine:
@@ -210,7 +390,7 @@ class CompiledEngine:
 
     def restart(self) -> None:
         """Forget the previous output values used by ``lock-previous``."""
-        fk.restart(self.packed, self._w)
+        restart(self.packed, self._w)
 
     def evaluate(self, **inputs: float) -> dict[str, float]:
         """All outputs for the given inputs (keyword = input variable; all of them)."""
@@ -223,3 +403,9 @@ class CompiledEngine:
         if status != fk.STATUS_OK:
             raise_for(status)
         return {n: float(v) for n, v in zip(self.spec.outputs, self._out, strict=True)}
+
+
+def warm_up(engine: CompiledEngine) -> float:
+    """Compile (or load from numba's cache) the kernels on ``engine``; the seconds it took."""
+    p, w = engine.packed, workspace(engine.packed)
+    return fk.warm_up(p.ints, p.floats, w.ints, w.floats)
