@@ -5,18 +5,22 @@ keeps; all control modes, so 16 participants x HI/MI/RI = 48 trials). If the stu
 than ``--trials``, the fit runs on the distinct ones and the figures are extrapolated linearly
 (said so in the output; trials are NOT repeated, since the replay's memo would make repeats
 nearly free and flatter the figure). Prints wall and CPU time (driver + worker processes)
-of ``fit_trials``, and the cost of the switcher's per-tick decision path (what fit ran
-before) on a few grid points for comparison; checks that both give the same switch times there.
+of ``fit_trials`` and a hash of its cost array (``--save-cost`` keeps it), and the cost of the
+switcher's per-tick decision path on a few grid points for comparison; checks that both give
+the same switch times there.
 
     .venv/bin/python benchmarks/bench_fit.py --db B.sqlite3 [--study bench] [--workers 2]
-        [--executor process|ray]
+        [--executor process|ray] [--save-cost C.npy]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import resource
 import time
+
+import numpy as np
 
 from ocu_server.experiment.executor import make_executor
 from ocu_server.experiment.fit import _config_with, fit_trials, grid_points, parse_grid
@@ -41,6 +45,8 @@ def main() -> None:
     ap.add_argument("--executor", choices=["process", "ray"], default="process")
     ap.add_argument("--compare-points", type=int, default=2,
                     help="grid points to also replay through the per-tick decision path")
+    ap.add_argument("--save-cost", default=None, metavar="NPY",
+                    help="also save the cost array (.npy) to compare runs bit for bit")
     args = ap.parse_args()
     from ocu_server.experiment.fit import study_fit_trials
 
@@ -66,6 +72,9 @@ def main() -> None:
           f"x{args.workers}: wall {wall:.1f} s, CPU {cpu:.1f} s "
           f"({cpu / (npts * ticks) * 1e6:.2f} us CPU per switcher tick); best {res.best}, "
           f"cost {res.best_cost:.2f}")
+    print(f"cost array sha256 {hashlib.sha256(res.cost.tobytes()).hexdigest()[:16]}")
+    if args.save_cost:
+        np.save(args.save_cost, res.cost)
     if scale != 1.0:
         print(f"EXTRAPOLATED to {args.trials} trials (linear): wall {wall * scale:.0f} s, "
               f"CPU {cpu * scale:.0f} s ({cpu * scale / max(args.workers, 1):.0f} s wall on "

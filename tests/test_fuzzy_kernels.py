@@ -333,3 +333,47 @@ def test_switch_times_random_rule_bases(tmp_path: Path) -> None:
             assert run_switcher(inp, cfg, keep_decisions=True).predicted_switch_times == want
             switched += len(want)
     assert switched > 0
+
+
+_TIES = """Engine: ties
+InputVariable: a
+  enabled: true
+  range: 0.0 1.0
+  lock-range: false
+  term: up Ramp 0.0 1.0
+  term: down Ramp 1.0 0.0
+OutputVariable: y
+  enabled: true
+  range: 0.0 1.0
+  lock-range: false
+  aggregation: Maximum
+  defuzzifier: {defuzz} 10
+  default: nan
+  lock-previous: false
+  term: left Rectangle 0.1 0.3
+  term: right Rectangle 0.6 0.8 {height}
+  term: nothing Rectangle 2.0 3.0
+RuleBlock: rules
+  enabled: true
+  conjunction: Minimum
+  disjunction: Maximum
+  implication: Minimum
+  activation: General
+  rule: if a is up then y is left
+  rule: if a is down then y is right
+  rule: if a is very up then y is nothing
+"""
+
+
+@pytest.mark.parametrize("height", ["1.0", "0.9999995", "0.999999", "0.9999985", "1.0000005"])
+@pytest.mark.parametrize("defuzz", ["LargestOfMaximum", "SmallestOfMaximum", "MeanOfMaximum"])
+def test_maxima_within_the_tolerance(height: str, defuzz: str) -> None:
+    """Two plateaus whose heights differ by about 1e-6 (the largest-of-maximum shortcut must
+    hand these to the full scan), a term outside the range (an all-zero contribution), and
+    degrees around the crossing of the two ramps."""
+    text = _TIES.format(defuzz=defuzz, height=height)
+    py = FuzzyEngine.from_fll_text(text)
+    cc = CompiledEngine(parse_fll(text))
+    xs = [0.5 + k * 2.5e-7 for k in range(-12, 13)] + [0.0, 1.0, 0.25, 0.75, 1e-7]
+    for x in xs:
+        assert _bits(cc.evaluate(a=x)["y"]) == _bits(py.evaluate(a=x)), (height, x)
