@@ -25,7 +25,6 @@ import numpy as np
 from ocu_server.experiment.executor import make_executor
 from ocu_server.experiment.fit import _config_with, fit_trials, grid_points, parse_grid
 from ocu_server.experiment.replay import run_switcher, switch_times
-from ocu_server.experiment.store import Store
 
 GRID = "alpha=0.02:0.1:0.01,lockout_s=2:18:2"
 
@@ -49,6 +48,8 @@ def main() -> None:
                     help="also save the cost array (.npy) to compare runs bit for bit")
     args = ap.parse_args()
     from ocu_server.experiment.fit import study_fit_trials
+    from ocu_server.experiment.store import Store  # here: the spawned workers re-import this
+    #                                               file, and `ocu-sim fit` imports no store
 
     with Store(args.db) as store:
         have = study_fit_trials(store, args.study, "fuzzy", modes=("hi", "mi", "ri"))

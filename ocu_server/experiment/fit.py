@@ -26,7 +26,7 @@ from collections.abc import Iterable, Sequence
 from concurrent.futures import Future, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -44,7 +44,9 @@ from ocu_server.experiment.replay import (
     run_switcher,
     switcher_config_of,
 )
-from ocu_server.experiment.store import Store
+
+if TYPE_CHECKING:  # a fit worker does not need the store (its imports take ~1 s)
+    from ocu_server.experiment.store import Store
 
 __all__ = [
     "FitResult",

@@ -49,15 +49,12 @@ import bisect
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from ocu_server.experiment.errors import StudyError
-from ocu_server.experiment.scans import ScanRecord
-from ocu_server.experiment.store import Store, TrialLog
-from ocu_server.intent.availability import AvailabilityFilter
 from ocu_server.switching import (
     Emics,
     EmicsConfig,
@@ -79,7 +76,11 @@ from ocu_server.switching.switchers import (
     SwitcherInput,
     build_switcher,
 )
-from ocu_server.trial.config import TrialConfig
+
+if TYPE_CHECKING:  # imported where used: a fit worker needs none of these (~1 s of imports)
+    from ocu_server.experiment.scans import ScanRecord
+    from ocu_server.experiment.store import Store, TrialLog
+    from ocu_server.trial.config import TrialConfig
 
 __all__ = [
     "PlaybackFrame",
@@ -151,6 +152,8 @@ class ReplayResult:
 def replay_inputs(log: TrialLog, intent: bool = False) -> ReplayInputs:
     """Rebuild the switcher's per-tick inputs from a trial log (see the module docstring);
     ``intent``: also re-run BOIR (needs the arena)."""
+    from ocu_server.trial.config import TrialConfig
+
     cfg = TrialConfig.model_validate(log.trial.config or {})
     s = log.samples
     ticks = s["tick"]
@@ -202,6 +205,8 @@ def _loa_per_tick(log: TrialLog, cfg: TrialConfig, t: F64
 
 
 def _availability_per_tick(log: TrialLog, cfg: TrialConfig, t: F64) -> F64:
+    from ocu_server.intent.availability import AvailabilityFilter
+
     oc = cfg.operator_state
     every = round(cfg.sim_rate_hz / oc.rate_hz)
     changes = sorted((_tick_of(e["t"], cfg.sim_rate_hz), float(e["raw_deg"]))
@@ -255,6 +260,8 @@ def _intent_per_tick(log: TrialLog, cfg: TrialConfig, t: F64) -> F64:
 def switcher_config_of(log: TrialLog, kind: str | None = None) -> SwitcherConfig:
     """The switcher configuration a trial ran with (``kind`` None = its own switcher; a trial
     without one gives the default EMICS configuration it carried)."""
+    from ocu_server.trial.config import TrialConfig
+
     cfg = TrialConfig.model_validate(log.trial.config or {})
     k = kind or cfg.switcher
     if k in REGISTRY:
