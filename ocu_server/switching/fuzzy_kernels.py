@@ -19,11 +19,14 @@ that engine inside. Both are EXACT, i.e. bit-identical to the Python code they r
 
 Where Python raises, the kernels return a status instead (``STATUS_SQRT``: ``somewhat`` of a
 negative degree, ``math.sqrt`` raises; ``STATUS_ZERO_AREA``: Centroid of an all-zero
-aggregate, float division by zero raises); callers then run the Python code, which raises.
+aggregate, float division by zero raises); callers raise the same exception
+(``fuzzy_lowered.raise_for``). Evaluation stops at the same point as in Python, so the state
+left behind is the same too.
 
 A one-entry memo per output skips the aggregation and scan when the fired (term, degree)
 list is the same as at the previous evaluation (exact: that step is a pure function of it;
-consecutive switcher ticks on a flat part of the terms fire the same list).
+consecutive switcher ticks on a flat part of the terms fire the same list); the largest of
+maximum takes an exact shortcut (:func:`_lom_fast`).
 
 Compiled functions are cached on disk (``cache=True``); :func:`warm_up` compiles / loads them.
 """
