@@ -20,7 +20,7 @@ from scipy import ndimage
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D
 from ocu_server.grid import GridPlacement
-from ocu_server.nav import kernels
+from ocu_server.nav import edt_kernels, kernels
 
 FREE_SPACE = 0
 MAX_NON_OBSTACLE = 252
@@ -125,9 +125,9 @@ def inflate_sq(obstacles: BoolArray, resolution: float, inscribed_radius: float,
 def _squared_cell_distance(obstacles: BoolArray) -> npt.NDArray[np.int32]:
     """Squared Euclidean distance (cells^2, int32) from each cell to the nearest ``obstacles``
     cell (at least one must exist): the same values as scipy's ``distance_transform_edt``
-    squared, exactly, from a compiled exact transform (:func:`kernels.squared_edt`, ~4x
+    squared, exactly, from a compiled exact transform (:func:`edt_kernels.squared_edt`, ~10x
     faster than scipy's feature transform on the local window)."""
-    return kernels.squared_edt(np.ascontiguousarray(obstacles, dtype=np.bool_))
+    return edt_kernels.squared_edt(np.ascontiguousarray(obstacles, dtype=np.bool_))
 
 
 @functools.lru_cache(maxsize=16)
@@ -540,7 +540,8 @@ class LocalCostmap:
                                                 self._obstacles, 0, 0, False, lethal, unknown)
         # inflate_sq in one compiled pass (the same values)
         lut = _cost_table(res, self._r_ins, cfg.inflation_radius, cfg.cost_scaling_factor)
-        cost, dist, sq = kernels.inflate_window_known(lethal, unknown, lut, res, any_l, any_u)
+        cost, dist, sq = edt_kernels.inflate_window_known(lethal, unknown, lut, res, any_l,
+                                                          any_u)
         self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
                                self._gy + self._iy0 * res, dist, sq)
         return self._costmap

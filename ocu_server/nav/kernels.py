@@ -1248,6 +1248,9 @@ def warm_up() -> float:
     densify(np.array([0.0, 1.0]), np.zeros(2), np.ones(2), 0.5)
     dwa_candidates(0.0, 0.1, 2, -1.0, 0.5, 3, True, 0.4, -0.1)
     costs_at(np.zeros((2, 2), dtype=np.uint8), 0.0, 0.0, 1.0, z64, z64)
+    from ocu_server.nav import edt_kernels  # the costmaps' distance transform
+
+    edt_kernels.warm_up()
     from ocu_server.nav.planner_kernels import warm_up_global  # planner, laser, particle filter
     warm_up_global()
     from ocu_server import polyline  # the plans of path frames and of the recorder

@@ -1,0 +1,263 @@
+"""Compiled exact squared Euclidean distance transform of the local costmap's window.
+
+:func:`squared_edt` computes the same values as :func:`ocu_server.nav.kernels.squared_edt`
+(Felzenszwalb & Huttenlocher's separable lower-envelope algorithm, in integers) with fewer
+parabolas in the row pass: a column whose 1-D distance is a local maximum of its row (no
+lower than either neighbour; plateaus and runs of obstacle cells included, ~80 % of the
+columns of a maze window) can be the nearest only for its own cell, so it is left out of the
+lower envelope and taken into account for its own cell alone. See :func:`squared_edt`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+from ocu_server.nav import kernels
+
+I32Array = npt.NDArray[np.int32]
+BoolArray = npt.NDArray[np.bool_]
+U8Array = npt.NDArray[np.uint8]
+F32Array = npt.NDArray[np.float32]
+
+_BIG = np.int32(1 << 20)
+_LIMIT = np.int64(2**31 - 1)
+
+
+@numba.njit(cache=True, nogil=True)
+def column_distances(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
+    """1-D distance (cells, int32) from each cell to the nearest ``True`` cell of ``mask`` in
+    its column (``2**20`` if the column has none): a pass up and a pass down, branch-free on
+    0-based row views (which LLVM vectorises)."""
+    h, w = mask.shape
+    big = _BIG
+    g = np.empty((h, w), dtype=np.int32)
+    m8 = mask.view(np.uint8)
+    if h == 0:
+        return g
+    grow = g[0]
+    mrow = m8[0]
+    for j in range(w):
+        grow[j] = 0 if mrow[j] else big
+    for i in range(1, h):
+        prev = g[i - 1]
+        grow = g[i]
+        mrow = m8[i]
+        for j in range(w):
+            u = prev[j] + 1
+            u = u if u < big else big
+            grow[j] = 0 if mrow[j] else u
+    for i in range(h - 2, -1, -1):
+        nxt = g[i + 1]
+        grow = g[i]
+        for j in range(w):
+            u = nxt[j] + 1
+            grow[j] = u if u < grow[j] else grow[j]
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
+    """Exact squared Euclidean distance (cells^2, int32) from each cell to the nearest
+    ``True`` cell of ``mask`` (2-D); ``2**31 - 1`` everywhere if there is none. The same
+    values as :func:`ocu_server.nav.kernels.squared_edt`.
+
+    Row pass: cell j of a row takes ``min_q P_q(j)``, ``P_q(j) = g(q)^2 + (j - q)^2`` over
+    the row's column distances ``g``. If ``g(q) >= g(q + 1)``, then for every ``j > q``
+    ``P_{q+1}(j) <= P_q(j) - 2 (j - q) + 1 < P_q(j)``; likewise on the left. So a column
+    whose ``g`` is no lower than either neighbour's (a missing neighbour counts as lower)
+    is strictly beaten everywhere but at ``j = q``: it is left out of the lower envelope
+    ``E`` (built over the other columns as before, the intersections as exact rationals),
+    and every cell takes ``min(E(j), g(j)^2)`` (``g(j)^2`` is ``P_j(j)``; for a kept column
+    it is no lower than ``E(j)``). Any minimiser of ``j`` other than ``j`` itself is
+    therefore a kept column: the result is exact.
+    """
+    h, w = mask.shape
+    big = _BIG
+    limit = _LIMIT
+    g = column_distances(mask)
+    out = np.empty((h, w), dtype=np.int32)
+    if w == 0:
+        return out
+    v = np.empty(w + 1, dtype=np.int64)
+    # z[k] = zn[k] / zd[k] (zd > 0): where parabola k of the envelope starts (exact rationals)
+    zn = np.empty(w + 1, dtype=np.int64)
+    zd = np.empty(w + 1, dtype=np.int64)
+    fq2 = np.empty(w + 1, dtype=np.int64)  # f(q) + q^2 of the envelope's parabolas
+    # every finite value (h - 1)^2 + (w - 1)^2 at most: int32 arithmetic if that fits
+    small = (h - 1) * (h - 1) + (w - 1) * (w - 1) <= 2**31 - 1
+    lim32 = np.int32(2**31 - 1)
+    r32 = np.int32(46341)  # the smallest g whose g^2 exceeds the limit
+    kept = np.empty(w + 2, dtype=np.int64)
+    zf = np.empty(w + 2, dtype=np.int64)  # floor(z[s]), at most w - 1
+    flag = np.empty(w + 2, dtype=np.int32)
+    for i in range(h):
+        grow = g[i]
+        orow = out[i]
+        # the kept columns, listed branch-free (the test is data-dependent: a branch on
+        # it would be mispredicted often)
+        nk = 0
+        if w > 1 and grow[0] < big and grow[0] < grow[1]:
+            kept[0] = 0
+            nk = 1
+        ga = grow[0:w - 2]
+        gb = grow[1:w - 1]
+        gc = grow[2:w]
+        for q in range(w - 2):  # vectorised
+            gq = gb[q]
+            flag[q] = (gq < big) & ((gq < ga[q]) | (gq < gc[q]))
+        for q in range(w - 2):
+            kept[nk] = q + 1
+            nk += flag[q]
+        if w > 1 and grow[w - 1] < big and grow[w - 1] < grow[w - 2]:
+            kept[nk] = w - 1
+            nk += 1
+        k = -1
+        for t in range(nk):
+            q = kept[t]
+            gq = grow[q]
+            a = np.int64(gq) * gq + q * q
+            fq2[q] = a
+            num = np.int64(0)
+            den = np.int64(1)
+            while k >= 0:
+                p = v[k]
+                num = a - fq2[p]
+                den = 2 * (q - p)
+                if k > 0 and num * zd[k] <= zn[k] * den:  # s <= z[k]: parabola k is hidden
+                    k -= 1
+                    continue
+                break
+            k += 1
+            v[k] = q
+            if k > 0:
+                zn[k] = num
+                zd[k] = den
+        if k < 0:  # no kept column: each cell its own column's
+            for j in range(w):
+                gj = np.int64(grow[j])
+                val = gj * gj
+                orow[j] = val if val < limit else limit
+            continue
+        # envelope parabola s covers the integers j with z[s] < j <= z[s + 1]
+        j = 0
+        if small:  # int32 fill and a separate pass for the own columns: both vectorised
+            # floor(z[s]) by float64 divisions, all first (independent: pipelined; an
+            # int64 division costs ~4x more): exact, as |zn| < 2**53 (a non-integer
+            # quotient is >= 1 / zd from the next integer, more than the rounding error)
+            for s in range(1, k + 1):
+                hz = math.floor(np.float64(zn[s]) / np.float64(zd[s]))
+                zf[s] = hz if hz < w - 1 else w - 1
+            zf[k + 1] = w - 1
+            for s in range(k + 1):
+                hi = zf[s + 1]
+                p = v[s]
+                pi = np.int32(p)
+                base = np.int32(fq2[p] - p * p)
+                for jj in range(j, hi + 1):
+                    d = np.int32(jj) - pi
+                    orow[jj] = base + d * d
+                if hi + 1 > j:
+                    j = hi + 1
+            for jj in range(w):  # int32 throughout (vectorised): g^2, or the limit
+                gj = grow[jj]
+                gc = gj if gj < r32 else r32
+                own = np.int32(gc * gc) if gj < r32 else lim32
+                orow[jj] = own if own < orow[jj] else orow[jj]
+            continue
+        for s in range(k + 1):
+            hi = w - 1
+            if s < k:
+                hz = zn[s + 1] // zd[s + 1]  # floor(z[s + 1]) (zd > 0)
+                if hz < hi:
+                    hi = hz
+            p = v[s]
+            base = fq2[p] - p * p
+            while j <= hi:
+                g64 = np.int64(grow[j])
+                own64 = g64 * g64
+                val = base + (j - p) * (j - p)
+                val = own64 if own64 < val else val
+                orow[j] = val if val < limit else limit
+                j += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _any_set(mask: BoolArray) -> bool:  # pragma: no cover - compiled
+    """Whether any cell of the (C-contiguous) mask is set."""
+    flat = mask.reshape(-1)
+    for i in range(flat.size):  # noqa: SIM110 - a plain loop compiles to a tight scan
+        if flat[i]:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: float,
+                         any_lethal: bool, any_unknown: bool
+                         ) -> tuple[U8Array, F32Array, I32Array]:  # pragma: no cover
+    """:func:`ocu_server.nav.kernels.inflate_window_known` (the same values) with this
+    module's :func:`squared_edt`: costs by the table ``lut`` over squared cell distances,
+    float32 distances ``sqrt(float32(sq)) * float32(res)``, unknown cells (not within the
+    inscribed radius) 255, distances to lethal *or* unknown cells (0 on unknown cells that
+    only border lethal or unknown ones), given whether any cell is lethal / unknown."""
+    h, w = lethal.shape
+    far = np.int32(2**31 - 1)
+    r32 = np.float32(res)
+    nl = lut.size - 1
+    exposed = any_unknown and kernels._any_exposed(unknown, lethal)
+    cost = np.empty((h, w), dtype=np.uint8)
+    dist = np.empty((h, w), dtype=np.float32)
+    un = unknown.view(np.uint8)
+    if any_lethal:
+        sq = squared_edt(lethal)
+        zero = np.float32(0.0)
+        hide = any_unknown and not exposed  # hidden unknown cells: distance 0
+        for i in range(h):  # one branch-free pass (selects) on 0-based row views
+            srow = sq[i]
+            crow = cost[i]
+            drow = dist[i]
+            urow = un[i]
+            for j in range(w):
+                s = srow[j]
+                c = lut[min(s, nl)]
+                d = np.sqrt(np.float32(s)) * r32
+                uj = urow[j] != 0
+                crow[j] = np.uint8(255) if uj and c < 253 else c
+                if hide:
+                    drow[j] = zero if uj else d
+                    srow[j] = 0 if uj else s
+                else:
+                    drow[j] = d
+    else:
+        sq = np.full((h, w), far, dtype=np.int32)
+        for i in range(h):
+            for j in range(w):
+                if un[i, j]:
+                    cost[i, j] = 255
+                    dist[i, j] = 0.0
+                    sq[i, j] = 0
+                else:
+                    cost[i, j] = 0
+                    dist[i, j] = np.inf
+    if exposed:
+        sq = squared_edt(lethal | unknown)
+        for i in range(h):
+            for j in range(w):
+                dist[i, j] = np.sqrt(np.float32(sq[i, j])) * r32
+    return cost, dist, sq
+
+
+def warm_up() -> None:
+    """Compile / load this module's kernels (on a tiny window)."""
+    m = np.zeros((3, 3), dtype=np.bool_)
+    m[1, 1] = True
+    u = np.zeros((3, 3), dtype=np.bool_)
+    u[0, 0] = True
+    lut = np.zeros(4, dtype=np.uint8)
+    squared_edt(m)
+    inflate_window_known(m, u, lut, 0.025, True, True)
