@@ -208,7 +208,7 @@ def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, re
     h, w = lethal.shape
     far = np.int32(2**31 - 1)
     r32 = np.float32(res)
-    nl = lut.size - 1
+    nl = np.int32(lut.size - 1)
     exposed = any_unknown and kernels._any_exposed(unknown, lethal)
     cost = np.empty((h, w), dtype=np.uint8)
     dist = np.empty((h, w), dtype=np.float32)
@@ -217,22 +217,26 @@ def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, re
         sq = squared_edt(lethal)
         zero = np.float32(0.0)
         hide = any_unknown and not exposed  # hidden unknown cells: distance 0
-        for i in range(h):  # one branch-free pass (selects) on 0-based row views
+        for i in range(h):  # branch-free passes (selects) on 0-based row views
             srow = sq[i]
             crow = cost[i]
             drow = dist[i]
             urow = un[i]
-            for j in range(w):
-                s = srow[j]
-                c = lut[min(s, nl)]
-                d = np.sqrt(np.float32(s)) * r32
-                uj = urow[j] != 0
-                crow[j] = np.uint8(255) if uj and c < 253 else c
-                if hide:
-                    drow[j] = zero if uj else d
+            for j in range(w):  # the costs: a table look-up per cell, then unknown cells
+                sj = srow[j]
+                crow[j] = lut[sj if sj < nl else nl]
+            for j in range(w):  # (a separate loop: vectorised, with a bitwise "and")
+                c = crow[j]
+                crow[j] = np.uint8(255) if (urow[j] != 0) & (c < 253) else c
+            if hide:  # the distances (vectorised)
+                for j in range(w):
+                    uj = urow[j] != 0
+                    s = srow[j]
+                    drow[j] = zero if uj else np.sqrt(np.float32(s)) * r32
                     srow[j] = 0 if uj else s
-                else:
-                    drow[j] = d
+            else:
+                for j in range(w):
+                    drow[j] = np.sqrt(np.float32(srow[j])) * r32
     else:
         sq = np.full((h, w), far, dtype=np.int32)
         for i in range(h):
