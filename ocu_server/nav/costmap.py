@@ -424,6 +424,8 @@ class LocalCostmap:
         self._lethal: BoolArray = self._obstacles.copy()  # the rebuild's masks (scratch)
         self._unknown: BoolArray = self._obstacles.copy()
         self._no_mask: BoolArray = np.zeros((0, 0), dtype=np.bool_)
+        self._lut = _cost_table(self.config.resolution, self._r_ins,
+                                self.config.inflation_radius, self.config.cost_scaling_factor)
         # World-aligned grid, aligned with the static costmap's cells when there is one.
         self._gx = static_map.origin_x if static_map is not None else 0.0
         self._gy = static_map.origin_y if static_map is not None else 0.0
@@ -492,13 +494,20 @@ class LocalCostmap:
         else:
             oyi = oxi = np.empty(0, dtype=np.intp)
             rho = phi = np.empty(0, dtype=np.float32)
-        if r.size:
-            kernels.clear_and_mark(self._obstacles, oyi, oxi, rho, phi, r, a, res,
-                                   cfg.raytrace_range, min(cfg.obstacle_range, range_max - 1e-6),
-                                   lp.x, lp.y, lp.theta, ox, oy)
-        if cfg.footprint_clearing_enabled:
-            self._clear_footprint(pose, ox, oy)
-        return self._rebuild()
+        # The rest in one compiled call (the same kernels as _clear_footprint and _rebuild):
+        # clearing and marking, footprint clearing, the change test, the rebuild.
+        force, use_static, s_leth, s_unk, off_x, off_y = self._rebuild_inputs()
+        rebuilt, cost, dist, sq = edt_kernels.finish_update(
+            self._obstacles, self._built_obstacles, r.size > 0, oyi, oxi, rho, phi, r, a, res,
+            cfg.raytrace_range, min(cfg.obstacle_range, range_max - 1e-6), lp.x, lp.y,
+            lp.theta, ox, oy, self._k_foot if cfg.footprint_clearing_enabled else -1,
+            pose.x, pose.y, math.cos(pose.theta), math.sin(pose.theta), self._edge_array,
+            self._area2, force, use_static, s_leth, s_unk, off_x, off_y, self._lethal,
+            self._unknown, self._lut)
+        if rebuilt:
+            self._built_key = (self._ix0, self._iy0)
+            self._costmap = Costmap(cost, res, ox, oy, dist, sq)
+        return self.costmap
 
     def _clear_footprint(self, pose: Pose2D, ox: float, oy: float) -> None:
         """Unmark the cells whose centres lie inside the robot's footprint polygon."""
@@ -513,6 +522,25 @@ class LocalCostmap:
                                 math.cos(pose.theta), math.sin(pose.theta), self._edge_array,
                                 self._area2)
 
+    def _rebuild_inputs(self) -> tuple[bool, bool, BoolArray, BoolArray, int, int]:
+        """(force, use_static, static lethal, static unknown, off_x, off_y) of a rebuild at
+        the current window position: ``force`` unless the last rebuild was at this
+        position (then only a changed obstacle layer rebuilds: the static layer does not
+        change); the static masks (0 x 0: none, all off the map) and the window's cell
+        (0, 0) in the static map's cells."""
+        assert self._ix0 is not None and self._iy0 is not None
+        force = self._costmap is None or self._built_key != (self._ix0, self._iy0)
+        st = self.static
+        if not (self.config.use_static_layer and st is not None):
+            return force, False, self._no_mask, self._no_mask, 0, 0
+        res = self.config.resolution
+        off_x = round((self._gx + self._ix0 * res - st.origin_x) / res)
+        off_y = round((self._gy + self._iy0 * res - st.origin_y) / res)
+        have = st.lethal_mask is not None and st.unknown_mask is not None
+        s_leth = st.lethal_mask if have and st.lethal_mask is not None else self._no_mask
+        s_unk = st.unknown_mask if have and st.unknown_mask is not None else self._no_mask
+        return force, True, s_leth, s_unk, off_x, off_y
+
     def _rebuild(self) -> Costmap:
         cfg = self.config
         res = cfg.resolution
@@ -521,27 +549,21 @@ class LocalCostmap:
         # Same window position and obstacle layer as the last rebuild: the result would be
         # identical (the static layer does not change), so keep it.
         key = (self._ix0, self._iy0)
+        force, use_static, s_leth, s_unk, off_x, off_y = self._rebuild_inputs()
         changed = kernels.copy_if_changed(self._obstacles, self._built_obstacles)
-        if self._costmap is not None and self._built_key == key and not changed:
-            return self._costmap
+        if not force and not changed:
+            return self.costmap
         self._built_key = key
-        st = self.static
         lethal, unknown = self._lethal, self._unknown
-        if cfg.use_static_layer and st is not None:
-            off_x = round((self._gx + self._ix0 * res - st.origin_x) / res)
-            off_y = round((self._gy + self._iy0 * res - st.origin_y) / res)
-            have = st.lethal_mask is not None and st.unknown_mask is not None
-            s_leth = st.lethal_mask if have and st.lethal_mask is not None else self._no_mask
-            s_unk = st.unknown_mask if have and st.unknown_mask is not None else self._no_mask
+        if use_static:
             any_l, any_u = kernels.compose_into(self._obstacles, s_leth, s_unk, off_x, off_y,
                                                 True, lethal, unknown)
         else:
             any_l, any_u = kernels.compose_into(self._obstacles, self._obstacles,
                                                 self._obstacles, 0, 0, False, lethal, unknown)
         # inflate_sq in one compiled pass (the same values)
-        lut = _cost_table(res, self._r_ins, cfg.inflation_radius, cfg.cost_scaling_factor)
-        cost, dist, sq = edt_kernels.inflate_window_known(lethal, unknown, lut, res, any_l,
-                                                          any_u)
+        cost, dist, sq = edt_kernels.inflate_window_known(lethal, unknown, self._lut, res,
+                                                          any_l, any_u)
         self._costmap = Costmap(cost, res, self._gx + self._ix0 * res,
                                self._gy + self._iy0 * res, dist, sq)
         return self._costmap

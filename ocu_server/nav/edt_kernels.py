@@ -22,6 +22,8 @@ I32Array = npt.NDArray[np.int32]
 BoolArray = npt.NDArray[np.bool_]
 U8Array = npt.NDArray[np.uint8]
 F32Array = npt.NDArray[np.float32]
+F64Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 
 _BIG = np.int32(1 << 20)
 _LIMIT = np.int64(2**31 - 1)
@@ -256,6 +258,50 @@ def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, re
     return cost, dist, sq
 
 
+@numba.njit(cache=True, nogil=True)
+def finish_update(obstacles: BoolArray, built: BoolArray, clear_mark: bool, oyi: IntArray,
+                  oxi: IntArray, rho: F32Array, phi: F32Array, ranges: F64Array,
+                  angles: F64Array, res: float, raytrace_range: float, mark_range: float,
+                  lx: float, ly: float, ltheta: float, ox: float, oy: float,
+                  foot_k: int, px: float, py: float, cos_r: float, sin_r: float,
+                  edges: F64Array, area2: float, force: bool, use_static: bool,
+                  static_lethal: BoolArray, static_unknown: BoolArray, off_x: int, off_y: int,
+                  lethal: BoolArray, unknown: BoolArray, lut: U8Array
+                  ) -> tuple[bool, U8Array, F32Array, I32Array]:  # pragma: no cover
+    """``LocalCostmap.update`` after the numpy part, in one call (the same kernels in the
+    same order): the clearing and marking (if ``clear_mark``, see
+    :func:`kernels.clear_and_mark`), the footprint clearing (if ``foot_k >= 0``: the cells
+    within ``foot_k`` of the robot's cell (px, py, heading cos / sin), see
+    :func:`kernels.clear_footprint`), the comparison with the layer of the last rebuild
+    ``built`` (copied if changed) and, if it changed or ``force``, the window's masks
+    (:func:`kernels.compose_into`) and their inflation (:func:`inflate_window_known`).
+    Returns ``(rebuilt, cost, distance, sq)`` (empty arrays if not rebuilt)."""
+    n_h, n_w = obstacles.shape
+    if clear_mark:
+        kernels.clear_and_mark(obstacles, oyi, oxi, rho, phi, ranges, angles, res,
+                               raytrace_range, mark_range, lx, ly, ltheta, ox, oy)
+    if foot_k >= 0:
+        cx = math.floor((px - ox) / res)
+        cy = math.floor((py - oy) / res)
+        x0, x1 = max(cx - foot_k, 0), min(cx + foot_k + 1, n_w)
+        y0, y1 = max(cy - foot_k, 0), min(cy + foot_k + 1, n_h)
+        if x0 < x1 and y0 < y1:
+            kernels.clear_footprint(obstacles, x0, x1, y0, y1, ox, oy, res, px, py, cos_r,
+                                    sin_r, edges, area2)
+    changed = kernels.copy_if_changed(obstacles, built)
+    if not changed and not force:
+        return (False, np.empty((0, 0), dtype=np.uint8), np.empty((0, 0), dtype=np.float32),
+                np.empty((0, 0), dtype=np.int32))
+    if use_static:
+        any_l, any_u = kernels.compose_into(obstacles, static_lethal, static_unknown, off_x,
+                                            off_y, True, lethal, unknown)
+    else:
+        any_l, any_u = kernels.compose_into(obstacles, obstacles, obstacles, 0, 0, False,
+                                            lethal, unknown)
+    cost, dist, sq = inflate_window_known(lethal, unknown, lut, res, any_l, any_u)
+    return True, cost, dist, sq
+
+
 def warm_up() -> None:
     """Compile / load this module's kernels (on a tiny window)."""
     m = np.zeros((3, 3), dtype=np.bool_)
@@ -265,3 +311,9 @@ def warm_up() -> None:
     lut = np.zeros(4, dtype=np.uint8)
     squared_edt(m)
     inflate_window_known(m, u, lut, 0.025, True, True)
+    e = np.empty(0, dtype=np.intp)
+    f32 = np.empty(0, dtype=np.float32)
+    r = np.ones(2)
+    finish_update(m.copy(), m.copy(), True, e, e, f32, f32, r, np.zeros(2), 0.025, 4.0, 4.0,
+                  0.0, 0.0, 0.0, 0.0, 0.0, 1, 0.0, 0.0, 1.0, 0.0, np.zeros((1, 4)), 1.0, True,
+                  True, m, u, 0, 0, m.copy(), m.copy(), lut)
