@@ -309,6 +309,7 @@ def warm_up() -> None:
     u = np.zeros((3, 3), dtype=np.bool_)
     u[0, 0] = True
     lut = np.zeros(4, dtype=np.uint8)
+    lut.setflags(write=False)  # as costmap._cost_table's (a read-only array is its own type)
     squared_edt(m)
     inflate_window_known(m, u, lut, 0.025, True, True)
     e = np.empty(0, dtype=np.intp)
