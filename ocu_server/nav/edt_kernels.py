@@ -6,6 +6,10 @@ parabolas in the row pass: a column whose 1-D distance is a local maximum of its
 lower than either neighbour; plateaus and runs of obstacle cells included, ~80 % of the
 columns of a maze window) can be the nearest only for its own cell, so it is left out of the
 lower envelope and taken into account for its own cell alone. See :func:`squared_edt`.
+:func:`inflate_window_known` is the local window's inflation on it, :func:`finish_update`
+the local costmap update's compiled part after numpy's float32 ``hypot`` / ``arctan2``
+(both the same values as the ``ocu_server.nav.kernels`` code they replace; see
+benchmarks/README.md, "Local costmap distance transform, fourth pass").
 """
 
 from __future__ import annotations
