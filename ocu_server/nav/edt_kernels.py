@@ -99,7 +99,9 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
     r32 = np.int32(46341)  # the smallest g whose g^2 exceeds the limit
     kept = np.empty(w + 2, dtype=np.int64)
     zf = np.empty(w + 2, dtype=np.int64)  # floor(z[s]), at most w - 1
-    flag = np.empty(w + 2, dtype=np.int32)
+    nw8 = (w + 5) // 8  # words of 8 flags covering the w - 2 inner columns
+    flag = np.empty(nw8 * 8 + 8, dtype=np.uint8)
+    f64 = flag[:nw8 * 8].view(np.uint64)
     for i in range(h):
         grow = g[i]
         orow = out[i]
@@ -115,9 +117,14 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
         for q in range(w - 2):  # vectorised
             gq = gb[q]
             flag[q] = (gq < big) & ((gq < ga[q]) | (gq < gc[q]))
-        for q in range(w - 2):
-            kept[nk] = q + 1
-            nk += flag[q]
+        for q in range(w - 2, nw8 * 8):
+            flag[q] = 0
+        for q8 in range(nw8):  # 8 flags at a time: most are 0
+            if f64[q8] == 0:
+                continue
+            for q in range(q8 * 8, q8 * 8 + 8):
+                kept[nk] = q + 1
+                nk += flag[q]
         if w > 1 and grow[w - 1] < big and grow[w - 1] < grow[w - 2]:
             kept[nk] = w - 1
             nk += 1
