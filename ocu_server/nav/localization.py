@@ -34,6 +34,7 @@ from scipy import ndimage
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D, wrap_angle
 from ocu_server.nav import localization_kernels
+from ocu_server.sim import libm
 from ocu_server.sim.laser import LaserConfig
 
 FloatArray = npt.NDArray[np.float64]
@@ -114,6 +115,8 @@ class ParticleFilter:
         self._resample_count = 0
         self.updates = 0
         self._mean: Pose2D | None = None  # filter_estimate() of the current particles
+        # compiled trigonometry where it equals numpy's (the same bits either way)
+        self._compiled_trig = libm.compiled_trig_is_numpy()
 
     # -- state ----------------------------------------------------------------------------
     @property
@@ -218,6 +221,14 @@ class ParticleFilter:
         s_r2 = math.sqrt(c.alpha1 * r2n * r2n + c.alpha2 * trans * trans)
         n = self._p.shape[0]
         z = self._rng.standard_normal((n, 3))
+        if self._compiled_trig:
+            localization_kernels.motion(self._p, z, rot1, s_r1, trans, s_t, rot2, s_r2)
+        else:
+            self._motion_numpy(z, rot1, s_r1, trans, s_t, rot2, s_r2)
+
+    def _motion_numpy(self, z: FloatArray, rot1: float, s_r1: float, trans: float, s_t: float,
+                      rot2: float, s_r2: float) -> None:
+        """The numpy form of :func:`localization_kernels.motion` (the same bits)."""
         r1 = rot1 - s_r1 * z[:, 0]
         tr = trans - s_t * z[:, 1]
         r2 = rot2 - s_r2 * z[:, 2]
@@ -257,10 +268,17 @@ class ParticleFilter:
     def _likelihood(self, r: FloatArray, ang: FloatArray) -> FloatArray:
         """``1 + sum_beams pz^3`` per particle (ranges ``r`` at beam angles ``ang``); the
         trigonometry in numpy, the look-ups and sums compiled
-        (:func:`localization_kernels.likelihood`), bit-identical to
-        :meth:`_likelihood_numpy`."""
-        ox, oy, ca, sa = self._beam_trig(ang)
+        (:func:`localization_kernels.likelihood`), or all of it compiled
+        (:func:`localization_kernels.likelihood_trig`) where compiled trigonometry equals
+        numpy's; bit-identical to :meth:`_likelihood_numpy`."""
         m = self.map
+        if self._compiled_trig:
+            lc = self.laser_config
+            return localization_kernels.likelihood_trig(
+                self._p, np.ascontiguousarray(r), np.ascontiguousarray(ang), lc.mount_x,
+                lc.mount_y, self._pz, m.origin_x, m.origin_y, 1.0 / m.resolution, self._pad_w,
+                self._pad_h)
+        ox, oy, ca, sa = self._beam_trig(ang)
         return localization_kernels.likelihood(
             ox, oy, np.ascontiguousarray(r), ca, sa, self._pz, m.origin_x, m.origin_y,
             1.0 / m.resolution, self._pad_w, self._pad_h)

@@ -7,10 +7,16 @@ particle sum over beams reproduces numpy's pairwise summation of a short contigu
 interleaved partial sums, combined ``((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))``, then
 the remainder in order; fewer than 8 terms: in order), so the weights are bit-identical to the
 numpy reference ``ParticleFilter._likelihood_numpy`` (tested against it). Cached on disk.
+
+:func:`likelihood_trig` and :func:`motion` also compute the particles' ``cos`` / ``sin``
+(libm; a ``sin`` and a ``cos`` of one argument are one ``sincos`` call): the particle filter
+uses them only where those equal numpy's (:func:`ocu_server.sim.libm.compiled_trig_is_numpy`),
+elsewhere :func:`likelihood` with numpy trigonometry.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numba
@@ -74,9 +80,64 @@ def likelihood(ox: F64Array, oy: F64Array, r: F64Array, cos_a: F64Array, sin_a: 
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def likelihood_trig(p: F64Array, r: F64Array, ang: F64Array, mount_x: float, mount_y: float,
+                    pz: F64Array, origin_x: float, origin_y: float, inv: float, pad_w: int,
+                    pad_h: int) -> F64Array:  # pragma: no cover - compiled
+    """:func:`likelihood` with the laser origins and beam directions computed here from the
+    (N, 3) particles ``p`` (x, y, theta; map frame): origin ``(x + c mx - s my, y + s mx +
+    c my)`` with ``c, s = cos, sin theta``, beam ``b`` at angle ``theta + ang[b]``."""
+    n = p.shape[0]
+    nb = ang.shape[0]
+    out = np.empty(n)
+    terms = np.empty(nb)
+    if nb > 128:  # numpy's pairwise blocks: not reproduced here, never used (max_beams 30)
+        raise ValueError("at most 128 beams")
+    for i in range(n):
+        th = p[i, 2]
+        ct = math.cos(th)
+        st = math.sin(th)
+        ox = p[i, 0] + ct * mount_x - st * mount_y
+        oy = p[i, 1] + st * mount_x + ct * mount_y
+        for b in range(nb):
+            a = th + ang[b]
+            ca = math.cos(a)
+            sa = math.sin(a)
+            ex = ox + r[b] * ca
+            ey = oy + r[b] * sa
+            fx = np.floor((ex - origin_x) * inv) + 1.0
+            fy = np.floor((ey - origin_y) * inv) + 1.0
+            fx = min(max(fx, 0.0), pad_w - 1.0)
+            fy = min(max(fy, 0.0), pad_h - 1.0)
+            v = pz[int(fy) * pad_w + int(fx)]
+            terms[b] = v * v * v
+        out[i] = 1.0 + _pairwise_row(terms)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def motion(p: F64Array, z: F64Array, rot1: float, s_r1: float, trans: float, s_t: float,
+           rot2: float, s_r2: float) -> None:  # pragma: no cover - compiled
+    """In place on the (N, 3) particles: the odometry motion (rot1, trans, rot2) perturbed by
+    ``-s * z`` (standard normals ``z``, (N, 3)), heading wrapped to [-pi, pi) with numpy's
+    float ``%`` (``ParticleFilter._motion_numpy``)."""
+    pi = math.pi
+    two_pi = 2.0 * math.pi
+    for i in range(p.shape[0]):
+        r1 = rot1 - s_r1 * z[i, 0]
+        tr = trans - s_t * z[i, 1]
+        r2 = rot2 - s_r2 * z[i, 2]
+        th = p[i, 2] + r1
+        p[i, 0] += tr * math.cos(th)
+        p[i, 1] += tr * math.sin(th)
+        p[i, 2] = ((th + r2) - 0.0 + pi) % two_pi - pi
+
+
 def warm_up() -> float:
     """Compile (or load from the cache) the kernel; returns the seconds it took."""
     t0 = time.perf_counter()
     z = np.zeros(1)
     likelihood(z, z, z, np.zeros((1, 1)), np.zeros((1, 1)), np.ones(9), 0.0, 0.0, 1.0, 3, 3)
+    likelihood_trig(np.zeros((1, 3)), z, z, 0.0, 0.0, np.ones(9), 0.0, 0.0, 1.0, 3, 3)
+    motion(np.zeros((1, 3)), np.zeros((1, 3)), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     return time.perf_counter() - t0

@@ -29,7 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ocu_server.arena.occupancy import OccupancyMap
 from ocu_server.geometry import Pose2D
-from ocu_server.sim import laser_kernels
+from ocu_server.sim import laser_kernels, libm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -181,6 +181,7 @@ class Laser:
         self._bx = np.where(f.vertical, f.coord, f.hi)
         self._by = np.where(f.vertical, f.hi, f.coord)
         self._angles = self.config.angles()
+        self._compiled_trig = libm.compiled_trig_is_numpy()
 
     def make_scan(self, t: float, pose: Pose2D) -> LaserScan:
         """A :class:`LaserScan` at time ``t`` (s) for the base pose."""
@@ -192,10 +193,24 @@ class Laser:
         """Ranges (m) for all beams from the robot base pose (world frame).
 
         If the laser origin is inside an occupied cell every beam returns ``range_min``.
-        The face end points' angles (``arctan2``) and the beams' cos / sin are numpy, the
-        culling, the (face, beam) expansion and nearest-hit selection compiled
-        (:mod:`laser_kernels`); bit-identical to :meth:`scan_numpy`.
+        One compiled call (:func:`laser_kernels.scan`) where compiled trigonometry equals
+        numpy's (:func:`libm.compiled_trig_is_numpy`), else :meth:`scan_numpy_trig`;
+        bit-identical to :meth:`scan_numpy`.
         """
+        if not self._compiled_trig:
+            return self.scan_numpy_trig(pose)
+        cfg = self.config
+        lx, ly = cfg.origin(pose)
+        f, w = self.faces, self.world
+        return laser_kernels.scan(
+            lx, ly, pose.theta, w.data, w.origin_x, w.origin_y, w.resolution, f.vertical,
+            f.coord, f.normal, self._ax, self._ay, self._bx, self._by, self._angles, _ANGLE_EPS,
+            cfg.angle_min, cfg.angle_increment, cfg.range_min, cfg.range_max)
+
+    def scan_numpy_trig(self, pose: Pose2D) -> FloatArray:
+        """:meth:`scan` with the face end points' angles (``arctan2``) and the beams' cos /
+        sin in numpy, the culling, the (face, beam) expansion and nearest-hit selection
+        compiled (:mod:`laser_kernels`); bit-identical to :meth:`scan_numpy`."""
         cfg = self.config
         lx, ly = cfg.origin(pose)
         n = self._angles.shape[0]

@@ -1,10 +1,12 @@
-"""Compiled (numba) inner loop of the simulated laser: the (face, beam) z-buffer.
+"""Compiled (numba) inner loops of the simulated laser: culling, the (face, beam) z-buffer.
 
-Same rules as :mod:`ocu_server.nav.kernels`: only IEEE-exact float arithmetic (+, -, *, /,
-ceil, floor, comparisons), no transcendental function (the face end-point angles' ``arctan2``
-and the beams' ``cos`` / ``sin`` stay in numpy, whose SIMD versions round differently from
-LLVM's libm), no ``fastmath``; the result is bit-identical to the numpy code it replaces
-(``Laser.scan_numpy``, tested against it). Cached on disk (``cache=True``).
+Same rules as :mod:`ocu_server.nav.kernels`: IEEE-exact float arithmetic (+, -, *, /, ceil,
+floor, comparisons), no ``fastmath``; the result is bit-identical to the numpy code it replaces
+(``Laser.scan_numpy``, tested against it). :func:`scan` also computes the face end points'
+``atan2`` and the beams' ``cos`` / ``sin`` (libm, the beams' only where a face needs them);
+it is used only where those equal numpy's (:func:`ocu_server.sim.libm.compiled_trig_is_numpy`),
+elsewhere :func:`cull` + numpy trigonometry + :func:`intervals_zbuffer`. Cached on disk
+(``cache=True``).
 """
 
 from __future__ import annotations
@@ -107,6 +109,82 @@ def intervals_zbuffer(out: F64Array, sel: IntArray, a0: F64Array, a1: F64Array, 
             out[k] = range_max
 
 
+@numba.njit(cache=True, nogil=True)
+def scan(lx: float, ly: float, th: float, occ: npt.NDArray[np.int8], origin_x: float,
+         origin_y: float, res: float, vertical: BoolArray, coord: F64Array, normal: F64Array,
+         ax: F64Array, ay: F64Array, bx: F64Array, by: F64Array, angles: F64Array, eps: float,
+         amin: float, inc: float, range_min: float, range_max: float
+         ) -> F64Array:  # pragma: no cover - compiled
+    """Ranges (m) of all beams (laser-frame ``angles``) from the laser origin (lx, ly) at
+    heading ``th`` (world frame): ``range_min`` everywhere if the origin's cell of ``occ``
+    (placement origin_x, origin_y, res) is occupied (100), else :func:`cull`, the end-point
+    angles ``atan2(a - l) - th``, :func:`intervals_zbuffer` with ``cos`` / ``sin`` of
+    ``th + angles[k]`` computed when a face first needs beam ``k``."""
+    n = angles.shape[0]
+    fx = np.floor((lx - origin_x) / res)
+    fy = np.floor((ly - origin_y) / res)
+    if 0.0 <= fx < occ.shape[1] and 0.0 <= fy < occ.shape[0] and occ[int(fy), int(fx)] == 100:
+        out = np.empty(n)
+        out[:] = range_min
+        return out
+    out = np.empty(n)
+    out[:] = np.inf
+    nf = coord.shape[0]
+    gap = np.empty(nf)
+    sel = np.empty(nf, dtype=np.intp)
+    ns = 0
+    for f in range(nf):
+        g = coord[f] - (lx if vertical[f] else ly)
+        gap[f] = g
+        if g * normal[f] < 0.0 and abs(g) < range_max:
+            sel[ns] = f
+            ns += 1
+    lo = np.empty(ns)
+    hi = np.empty(ns)
+    pi = math.pi
+    for q in range(ns):
+        f = sel[q]
+        a0 = math.atan2(ay[f] - ly, ax[f] - lx) - th
+        a1 = math.atan2(by[f] - ly, bx[f] - lx) - th
+        b0 = (a0 + pi) % _TWO_PI - pi
+        span = (a1 - b0 + pi) % _TWO_PI - pi
+        lo[q] = b0 + min(span, 0.0) - eps
+        hi[q] = b0 + max(span, 0.0) + eps
+    cos_b = np.empty(n)
+    sin_b = np.empty(n)
+    done = np.zeros(n, dtype=np.bool_)
+    for shift in range(3):
+        for q in range(ns):
+            if shift == 0:
+                a, b = lo[q], hi[q]
+            elif shift == 1:
+                a, b = lo[q] + _TWO_PI, hi[q] + _TWO_PI
+            else:
+                a, b = lo[q] - _TWO_PI, hi[q] - _TWO_PI
+            k0 = int(max(math.ceil((a - amin) / inc), 0.0))
+            k1 = int(min(math.floor((b - amin) / inc), n - 1))
+            f = sel[q]
+            g = gap[f]
+            vert = vertical[f]
+            for k in range(k0, k1 + 1):
+                if not done[k]:
+                    ang = th + angles[k]
+                    cos_b[k] = math.cos(ang)
+                    sin_b[k] = math.sin(ang)
+                    done[k] = True
+                d = g / (cos_b[k] if vert else sin_b[k])
+                o = out[k]
+                if o == o and (d != d or d < o):
+                    out[k] = d
+    for k in range(n):
+        v = out[k]
+        if v < range_min:
+            out[k] = range_min
+        elif v > range_max:
+            out[k] = range_max
+    return out
+
+
 def warm_up() -> float:
     """Compile (or load from the cache) the kernel; returns the seconds it took."""
     t0 = time.perf_counter()
@@ -117,4 +195,6 @@ def warm_up() -> float:
     gap, sel, _, _, _, _ = cull(0.0, 0.0, 1.0, v, z + 0.5, z - 1.0, z, z, z, z)
     intervals_zbuffer(np.full(2, np.inf), sel, z, z, 0.0, v, gap, np.ones(2), np.ones(2), 0.0,
                       1.0, 0.0, 1.0)
+    scan(0.5, 0.5, 0.0, np.zeros((1, 1), dtype=np.int8), 0.0, 0.0, 1.0, v, z + 0.5, z - 1.0, z,
+         z, z, z, z, 0.0, 0.0, 1.0, 0.0, 1.0)
     return time.perf_counter() - t0
