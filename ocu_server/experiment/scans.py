@@ -23,6 +23,8 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import BaseModel, ConfigDict, Field
 
+from ocu_server.experiment import scan_kernels
+
 __all__ = ["NO_RETURN", "RecordingConfig", "ScanRecord", "decode_plan", "decode_ranges",
            "encode_plan", "encode_ranges"]
 
@@ -50,7 +52,18 @@ class RecordingConfig(BaseModel):
 
 
 def encode_ranges(ranges: npt.ArrayLike, range_max: float, step: int = 1) -> bytes:
-    """Every ``step``-th range (m) as uint16 cm; ``>= range_max``, inf and NaN are no return."""
+    """Every ``step``-th range (m) as uint16 cm; ``>= range_max``, inf and NaN are no return.
+    Compiled (:func:`scan_kernels.encode_cm`), the bytes of :func:`_encode_ranges_numpy`."""
+    r = np.ascontiguousarray(ranges, dtype=np.float64)
+    if step < 1 or r.ndim != 1:
+        return _encode_ranges_numpy(r, range_max, step)
+    out = np.empty((r.shape[0] + step - 1) // step, dtype="<u2")
+    scan_kernels.encode_cm(out, r, step, float(range_max), float(_MAX_CM), NO_RETURN)
+    return out.tobytes()
+
+
+def _encode_ranges_numpy(ranges: npt.ArrayLike, range_max: float, step: int = 1) -> bytes:
+    """The numpy form of :func:`encode_ranges`."""
     r = np.asarray(ranges, dtype=np.float64)[::step]
     no_return = ~np.isfinite(r) | (r >= range_max)
     cm = np.clip(np.rint(np.where(no_return, 0.0, r) * 100.0), 0, _MAX_CM).astype("<u2")

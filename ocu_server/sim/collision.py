@@ -123,6 +123,18 @@ class CollisionWorld:
         """
         return self.penetration(pose, margin) > 0.0
 
+    def broad_clear(self, pose: Pose2D, margin: float = 0.0) -> bool:
+        """The broad phases of :meth:`penetration`: True when they show the footprint grown by
+        ``margin`` (m, >= 0) clear of every occupied cell and of the grid's edge (then the
+        penetration is exactly 0). Monotone in ``margin``: clear at ``margin`` implies clear at
+        every smaller margin (each bound only grows with it, and rounding is monotone)."""
+        reach = self._radius + margin
+        gx0, gy0, gx1, gy1 = self._bounds
+        if (pose.x - reach < gx0 or pose.y - reach < gy0
+                or pose.x + reach > gx1 or pose.y + reach > gy1):
+            return False
+        return self.clearance(pose) > reach + self._broad_extra or self._discs_clear(pose, margin)
+
     def penetration(self, pose: Pose2D, margin: float = 0.0) -> float:
         """How deep (m) the footprint (grown by ``margin``) overlaps obstacles; 0 when free.
 
@@ -131,17 +143,11 @@ class CollisionWorld:
         the grid when ``outside_is_obstacle``. Continuous in the pose, so it can tell whether a
         motion deepens an existing overlap.
         """
+        if self.broad_clear(pose, margin):
+            return 0.0
         m = self.world
         res = self._res
-        reach = self._radius + margin
         gx0, gy0, gx1, gy1 = self._bounds
-        near_edge = (pose.x - reach < gx0 or pose.y - reach < gy0
-                     or pose.x + reach > gx1 or pose.y + reach > gy1)
-        if not near_edge:
-            if self.clearance(pose) > reach + self._broad_extra:
-                return 0.0
-            if self._discs_clear(pose, margin):
-                return 0.0
         poly = self.footprint_world(pose)
         xs, ys = poly[:, 0].tolist(), poly[:, 1].tolist()
         xmin, xmax = min(xs) - margin, max(xs) + margin
@@ -228,7 +234,12 @@ class Body:
         n_sub = max(1, math.ceil(travel / (0.5 * cw.world.resolution)))
         blocked = False
         new = RobotState(integrate_arc(s0.pose, va, wa, dt), v1, w1)
+        # broad phase of the end pose at the contact margin: if clear, it neither collides nor
+        # is in contact (``broad_clear`` is monotone in the margin), so both tests are skipped
+        end_clear = cw.broad_clear(new.pose, self.contact_margin)
         for k in range(1, n_sub + 1):
+            if k == n_sub and end_clear:
+                break
             t_k = dt * k / n_sub
             pose_k = new.pose if k == n_sub else integrate_arc(s0.pose, va, wa, t_k)
             if cw.footprint_collides(pose_k):
@@ -245,7 +256,8 @@ class Body:
                 new = RobotState(final, 0.0, 0.0)
                 break
         self.state = new
-        contact = blocked or cw.footprint_collides(new.pose, self.contact_margin)
+        contact = blocked or (not end_clear
+                              and cw.footprint_collides(new.pose, self.contact_margin))
         new_collision = False
         if contact:
             self._free_time = 0.0

@@ -186,8 +186,12 @@ def scan(lx: float, ly: float, th: float, occ: npt.NDArray[np.int8], origin_x: f
 
 
 def warm_up() -> float:
-    """Compile (or load from the cache) the kernel; returns the seconds it took."""
+    """Compile (or load from the cache) the kernels and run the compiled-trigonometry check
+    (:func:`ocu_server.sim.libm.compiled_trig_is_numpy`); returns the seconds it took."""
+    from ocu_server.sim import libm
+
     t0 = time.perf_counter()
+    libm.compiled_trig_is_numpy()
     z = np.zeros(1)
     v = np.zeros(1, dtype=np.bool_)
     zbuffer(np.full(2, np.inf), np.zeros(1, dtype=np.intp), z, z, v, z + 1.0, np.ones(2),

@@ -178,6 +178,8 @@ class NoiseRegionTracker:
         Regions count as of the last :meth:`update`; with ``t`` (s) given, a trigger period or
         a region window that has expired by ``t`` no longer counts.
         """
+        if not self._active and self._trigger_end is None:
+            return 0.0  # (what the general case gives: nothing to count)
         active = dict(self._active)
         if t is not None:
             for reg in self._regions:
