@@ -444,3 +444,33 @@ def test_reused_buffers_give_the_plans_of_a_fresh_planner() -> None:
                 assert a.tobytes() == b.tobytes()
                 n += 1
     assert n > 15
+
+
+def test_compiled_resample_equals_numpy() -> None:
+    """``planner_kernels.resample`` (the plan's arc-length sampling) against the numpy form:
+    random polylines with repeated points and zero-length segments, and sim_maze plans with
+    every extraction cross-checked (``_CHECK``)."""
+    arena = load_arena("sim_maze")
+    gp = GlobalPlanner(StaticCostmap.from_map(arena.static_map))
+    rng = np.random.default_rng(8)
+    for it in range(3000):
+        m = int(rng.integers(2, 60))
+        poly = np.cumsum(rng.normal(0.0, 1.0, (m, 2))
+                         * rng.choice([1e-9, 0.01, 0.3, 3.0]), axis=0) + rng.uniform(-20, 20, 2)
+        if it % 3 == 0:
+            poly[rng.integers(0, m, m // 3)] = poly[0]
+        if it % 5 == 0:
+            poly[1:] = poly[:-1].copy()
+        got = planner_kernels.resample(np.ascontiguousarray(poly), gp.resolution)
+        assert got.tobytes() == gp._resample_numpy(poly).tobytes()
+    old = global_planner._CHECK
+    global_planner._CHECK = True
+    try:
+        n = 0
+        for gx, gy in _free_points(gp, rng, 3):
+            assert gp.set_goal(gx, gy)
+            for sx, sy in _free_points(gp, rng, 20):
+                n += gp.plan(sx, sy) is not None
+        assert n > 30
+    finally:
+        global_planner._CHECK = old

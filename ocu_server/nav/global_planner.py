@@ -478,6 +478,17 @@ class GlobalPlanner:
         pts, codes, anchors = self._incremental(pts, codes)
         self._cache = (pts, codes, anchors)
         poly = pts[anchors]
+        if poly.shape[0] < 2 or not np.isfinite(poly).all():
+            return self._resample_numpy(poly)
+        # compiled (:func:`planner_kernels.resample`), the bits of ``_resample_numpy``
+        out: F64Array = planner_kernels.resample(np.ascontiguousarray(poly), self.resolution)
+        if _CHECK:
+            assert out.tobytes() == self._resample_numpy(poly).tobytes()
+        return out
+
+    def _resample_numpy(self, poly: F64Array) -> F64Array:
+        """The straightened polyline (M, 2) sampled every cell size of arc length, its end
+        included (the numpy reference of :func:`planner_kernels.resample`)."""
         seg_len = np.hypot(*np.diff(poly, axis=0).T)
         s = np.concatenate([[0.0], np.cumsum(seg_len)])
         q = np.append(np.arange(0.0, s[-1], self.resolution), s[-1])

@@ -78,6 +78,56 @@ def _cost(grid: U8Array, x: float, y: float, ox: float, oy: float, res: float
 
 
 @numba.njit(cache=True, nogil=True)
+def resample(poly: F64Array, res: float) -> F64Array:  # pragma: no cover - compiled
+    """The polyline ``poly`` (M >= 2, 2) sampled every ``res`` m of arc length, its end
+    included: ``GlobalPlanner._resample_numpy`` step for step. Cumulative lengths ``s`` by a
+    sequential sum of ``hypot`` segments (``np.cumsum``), samples ``q_i = i * res`` for
+    ``i < ceil(s_last / res)`` then ``s_last`` (``np.arange``'s length and fill, then
+    ``np.append``), and numpy's ``interp`` on each coordinate: the last ``j`` with ``s_j <=
+    q``; ``fp_j`` at the last point or where ``s_j == q``; else ``slope * (q - s_j) + fp_j``
+    with ``slope = (fp_j+1 - fp_j) / (s_j+1 - s_j)`` (and numpy's NaN fallbacks)."""
+    m = poly.shape[0]
+    s = np.empty(m)
+    s[0] = 0.0
+    acc = 0.0
+    for i in range(m - 1):
+        d = math.hypot(poly[i + 1, 0] - poly[i, 0], poly[i + 1, 1] - poly[i, 1])
+        acc = d if i == 0 else acc + d
+        s[i + 1] = acc
+    last = s[m - 1]
+    tmp = (last - 0.0) / res
+    if not math.isfinite(tmp):
+        raise ValueError("path length / res is not finite")
+    nq = int(math.ceil(tmp)) if tmp > 0.0 else 0
+    out = np.empty((nq + 1, 2))
+    j = 0
+    for k in range(nq + 1):
+        q = float(k) * res if k < nq else last
+        # the last j with s[j] <= q (q >= 0 = s[0]; q <= last up to rounding)
+        if q > s[m - 1]:
+            j = m
+        else:
+            while j + 1 < m and s[j + 1] <= q:
+                j += 1
+            while j > 0 and s[j] > q:
+                j -= 1
+        for c in range(2):
+            if j == m:
+                out[k, c] = poly[m - 1, c]  # right of the last point: numpy's right = fp[-1]
+            elif j == m - 1 or s[j] == q:
+                out[k, c] = poly[j, c]
+            else:
+                slope = (poly[j + 1, c] - poly[j, c]) / (s[j + 1] - s[j])
+                v = slope * (q - s[j]) + poly[j, c]
+                if v != v:
+                    v = slope * (q - s[j + 1]) + poly[j + 1, c]
+                    if v != v and poly[j, c] == poly[j + 1, c]:
+                        v = poly[j, c]
+                out[k, c] = v
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
 def shortcut_anchors(pts: F64Array, grid: U8Array, ox: float, oy: float, res: float,
                      offsets: IntArray, spacing: float) -> IntArray:  # pragma: no cover
     """``GlobalPlanner._shortcut_anchors_numpy`` (the reference) compiled: indices of the kept
@@ -478,6 +528,7 @@ def warm_up() -> float:
                      tb2[:1].copy())
     dijkstra_init(fresh[1], fresh[3], fresh[4], fresh[5], fresh[6], fresh[7], 0)
     first_read(np.zeros(1, dtype=np.intp), pop, 2, 2)
+    resample(np.array([[0.0, 0.0], [1.0, 0.0]]), 0.3)
     min_sq_distance_above(pts, 0.0, 0.0, 1.0)
     local_path_blocked(pts, 0.0, 0.0, 1.0, 4.0, 0.3, np.zeros((2, 2), dtype=np.uint8), 0.0, 0.0,
                        1.0)
