@@ -98,7 +98,7 @@ def resample(poly: F64Array, res: float) -> F64Array:  # pragma: no cover - comp
     tmp = (last - 0.0) / res
     if not math.isfinite(tmp):
         raise ValueError("path length / res is not finite")
-    nq = int(math.ceil(tmp)) if tmp > 0.0 else 0
+    nq = math.ceil(tmp) if tmp > 0.0 else 0
     out = np.empty((nq + 1, 2))
     j = 0
     for k in range(nq + 1):
