@@ -101,3 +101,32 @@ def test_new_obstacle_cells_equal_numpy() -> None:
 def test_warm_up_once() -> None:
     kernels.warm_up()
     assert kernels.warm_up() == 0.0
+
+
+def test_trig_kernels_equal_the_numpy_trig_paths() -> None:
+    """The person's ``*_trig`` kernels (sines and cosines compiled, used where that equals
+    numpy: ``libm.compiled_trig_is_numpy``) against the numpy-trigonometry paths: the
+    unmapped scan points and, over a sequence of scans, the obstacle cells the private map
+    marks."""
+    from ocu_server.sim import libm
+
+    if not libm.compiled_trig_is_numpy():
+        return  # the numpy paths are in use here (tested above)
+    a, b = _person(), _person()
+    b._compiled_trig = False
+    b.private_map._compiled_trig = False
+    assert a._compiled_trig and a.private_map._compiled_trig
+    rng = np.random.default_rng(9)
+    scans = _scans(a, rng, 300)
+    for scan in scans:
+        ga, gb = a._unmapped_points(scan), b._unmapped_points(scan)
+        assert (ga is None) == (gb is None)
+        if ga is not None and gb is not None:
+            assert ga[0].tobytes() == gb[0].tobytes() and ga[1].tobytes() == gb[1].tobytes()
+    marked = 0
+    for scan in scans:
+        # view range 10 m > range_max - 1e-6 for some scans: both limits are exercised
+        assert a.private_map.observe(scan, False) == b.private_map.observe(scan, False)
+        marked += a.private_map.marked_cells
+    assert a.private_map.map.data.tobytes() == b.private_map.map.data.tobytes()
+    assert marked > 0

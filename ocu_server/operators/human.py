@@ -46,6 +46,7 @@ from ocu_server.operators.base import route_goal, same_goal
 from ocu_server.operators.params import OperatorParams
 from ocu_server.operators.perception import Planners, PrivateMap, path_length
 from ocu_server.operators.task_model import MIN_CARD_S, card_angle_deg, card_time_s, judge
+from ocu_server.sim import libm
 from ocu_server.switching import Loa, policy_for
 from ocu_server.tasks.mental_rotation import CHOICES, card_truth
 from ocu_server.trial.types import Event, OperatorInput, ScanSnapshot, TrialState
@@ -165,6 +166,7 @@ class HumanOperator:
         self._unmapped_cache: tuple[ScanSnapshot, tuple[F64Array, F64Array] | None] | None = None
         self._clearance_cache: tuple[F64Array, int, object, float] | None = None
         self._offsets_cache: tuple[tuple[float, int], F64Array] | None = None
+        self._compiled_trig = libm.compiled_trig_is_numpy()
 
     # -- the Operator protocol ---------------------------------------------------------------
     def act(self, state: TrialState, events: list[Event]) -> OperatorInput:
@@ -660,14 +662,20 @@ class HumanOperator:
             return cached[1]
         r = scan.ranges
         lp = scan.laser_pose
-        a = lp.theta + scan.angle_min + self._beam_offsets(scan.angle_increment, r.shape[0])
         # scan points in the world; only what the map does not show (the person knows the
         # walls and plans around them): compiled, ``_unmapped_points_numpy`` the reference
         pm = self.private_map
         sm = pm.static_map
-        wx, wy = kernels.unmapped_points(r, np.cos(a), np.sin(a), lp.x, lp.y,
-                                         scan.range_max - 1e-6, pm.clearance, sm.origin_x,
-                                         sm.origin_y, sm.resolution, pm.wall_margin)
+        if self._compiled_trig:  # the same angles and bits, the sines and cosines compiled
+            wx, wy = kernels.unmapped_points_trig(
+                np.ascontiguousarray(r), lp.theta + scan.angle_min, scan.angle_increment, lp.x,
+                lp.y, scan.range_max - 1e-6, pm.clearance, sm.origin_x, sm.origin_y,
+                sm.resolution, pm.wall_margin)
+        else:
+            a = lp.theta + scan.angle_min + self._beam_offsets(scan.angle_increment, r.shape[0])
+            wx, wy = kernels.unmapped_points(r, np.cos(a), np.sin(a), lp.x, lp.y,
+                                             scan.range_max - 1e-6, pm.clearance, sm.origin_x,
+                                             sm.origin_y, sm.resolution, pm.wall_margin)
         pts = (wx, wy) if wx.shape[0] else None
         self._unmapped_cache = (scan, pts)
         return pts

@@ -3,7 +3,9 @@
 Same rules as :mod:`ocu_server.nav.kernels`: only integer / comparison work and IEEE-exact
 float arithmetic (+, -, *, /, floor, comparisons) plus ``math.hypot`` (numba calls the C
 library's ``hypot``, the function ``np.hypot`` calls; tested bit for bit); the sines and
-cosines of the beam angles stay numpy. Each kernel reproduces the numpy expression it replaced
+cosines of the beam angles stay numpy, except in the ``*_trig`` kernels, used only where
+compiled trigonometry equals numpy's (:func:`ocu_server.sim.libm.compiled_trig_is_numpy`).
+Each kernel reproduces the numpy expression it replaced
 in :mod:`ocu_server.operators.human` / :mod:`ocu_server.operators.perception` exactly (kept
 there as ``*_numpy`` references and tested against them in ``tests/test_operator_kernels.py``),
 so trials stay bit-identical.
@@ -120,6 +122,58 @@ def new_obstacle_cells(r: F64Array, cos_a: F64Array, sin_a: F64Array, lx: float,
     return out[:m].copy()
 
 
+@numba.njit(cache=True, nogil=True)
+def unmapped_points_trig(r: F64Array, theta0: float, inc: float, lx: float, ly: float,
+                         r_limit: float, clearance: F64Array, ox: float, oy: float, res: float,
+                         margin: float) -> tuple[F64Array, F64Array]:  # pragma: no cover
+    """:func:`unmapped_points` with beam ``k`` at world angle ``theta0 + inc * k`` (the
+    numpy form's ``theta0 + increment * arange(n)``), its ``cos`` / ``sin`` computed here and
+    only for the beams with ``r < r_limit``."""
+    h, w = clearance.shape
+    n = r.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    m = 0
+    for k in range(n):
+        if not r[k] < r_limit:
+            continue
+        a = theta0 + inc * float(k)
+        x = lx + r[k] * math.cos(a)
+        y = ly + r[k] * math.sin(a)
+        ix = math.floor((x - ox) / res)
+        iy = math.floor((y - oy) / res)
+        if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
+            xs[m] = x
+            ys[m] = y
+            m += 1
+    return xs[:m].copy(), ys[:m].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def new_obstacle_cells_trig(r: F64Array, angles: F64Array, in_view: BoolArray, r_limit: float,
+                            theta: float, lx: float, ly: float, clearance: F64Array, ox: float,
+                            oy: float, res: float, margin: float) -> IntArray:  # pragma: no cover
+    """:func:`new_obstacle_cells` of the beams ``in_view`` with ``r < r_limit`` (the numpy
+    form's ``keep``), beam ``k`` at world angle ``theta + angles[k]``, its ``cos`` / ``sin``
+    computed here."""
+    h, w = clearance.shape
+    n = r.shape[0]
+    out = np.empty(n, dtype=np.intp)
+    m = 0
+    for k in range(n):
+        if not (r[k] < r_limit and in_view[k]):
+            continue
+        a = theta + angles[k]
+        x = lx + r[k] * math.cos(a)
+        y = ly + r[k] * math.sin(a)
+        ix = math.floor((x - ox) / res)
+        iy = math.floor((y - oy) / res)
+        if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
+            out[m] = iy * w + ix
+            m += 1
+    return out[:m].copy()
+
+
 _WARM = False
 
 
@@ -137,5 +191,8 @@ def warm_up() -> float:
     one = np.ones(2)
     unmapped_points(one, one, one, 0.0, 0.0, 5.0, np.ones((2, 2)), 0.0, 0.0, 1.0, 0.5)
     new_obstacle_cells(one, one, one, 0.0, 0.0, np.ones((2, 2)), 0.0, 0.0, 1.0, 0.5)
+    unmapped_points_trig(one, 0.0, 0.1, 0.0, 0.0, 5.0, np.ones((2, 2)), 0.0, 0.0, 1.0, 0.5)
+    new_obstacle_cells_trig(one, one, np.ones(2, dtype=np.bool_), 5.0, 0.0, 0.0, 0.0,
+                            np.ones((2, 2)), 0.0, 0.0, 1.0, 0.5)
     _WARM = True
     return time.perf_counter() - t0

@@ -21,6 +21,7 @@ from ocu_server.arena.occupancy import OCCUPIED, OccupancyMap
 from ocu_server.nav.costmap import StaticCostmap
 from ocu_server.nav.global_planner import GlobalPlanner
 from ocu_server.operators import kernels
+from ocu_server.sim import libm
 from ocu_server.trial.types import ScanSnapshot
 
 F64Array = npt.NDArray[np.float64]
@@ -51,6 +52,7 @@ class PrivateMap:
         self.marked_cells = 0
         self._beam_cache: tuple[tuple[float, float, int], F64Array,
                                 npt.NDArray[np.bool_]] | None = None
+        self._compiled_trig = libm.compiled_trig_is_numpy()
 
     def observe(self, scan: ScanSnapshot | None, degraded: bool) -> bool:
         """Look at a scan; True if new obstacle cells were marked (re-plan)."""
@@ -61,16 +63,22 @@ class PrivateMap:
             return False
         r = scan.ranges
         angles, in_view = self._beams(scan.angle_min, scan.angle_increment, r.shape[0])
-        keep = (r < min(self.view_range_m, scan.range_max - 1e-6)) & in_view
-        if not keep.any():
-            return False
+        r_limit = min(self.view_range_m, scan.range_max - 1e-6)
         lp = scan.laser_pose
-        a = lp.theta + angles[keep]
         sm = self.static_map
         # compiled: the cells of the points on the map away from walls (``_new_cells_numpy``)
-        codes = kernels.new_obstacle_cells(r[keep], np.cos(a), np.sin(a), lp.x, lp.y,
-                                           self.clearance, sm.origin_x, sm.origin_y,
-                                           sm.resolution, _WALL_MARGIN_M)
+        if self._compiled_trig:  # the same beams, angles and bits, cos / sin compiled too
+            codes = kernels.new_obstacle_cells_trig(
+                np.ascontiguousarray(r), angles, in_view, r_limit, lp.theta, lp.x, lp.y,
+                self.clearance, sm.origin_x, sm.origin_y, sm.resolution, _WALL_MARGIN_M)
+        else:
+            keep = (r < r_limit) & in_view
+            if not keep.any():
+                return False
+            a = lp.theta + angles[keep]
+            codes = kernels.new_obstacle_cells(r[keep], np.cos(a), np.sin(a), lp.x, lp.y,
+                                               self.clearance, sm.origin_x, sm.origin_y,
+                                               sm.resolution, _WALL_MARGIN_M)
         if codes.shape[0] == 0:
             return False
         flat = np.unique(codes)
