@@ -657,6 +657,20 @@ def _arc_point(straight: bool, v: float, vw: float, t: float, x0: float, y0: flo
     return x0 + vw * (s_th - sin0), y0 - vw * (c_th - cos0)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_of(a: float, inv: float, res: float) -> int:  # pragma: no cover - compiled
+    """``math.floor(a / res)`` exactly, by a multiplication where that is safe: ``a * inv``
+    (``inv = 1 / res`` rounded) is within 4 ulp of ``a / res``, so where it is below 1e6 in
+    magnitude and more than 1e-6 from an integer both have the same floor; otherwise (and for
+    NaN) the division."""
+    q = a * inv
+    f = math.floor(q)
+    d = q - f
+    if d > 1e-6 and d < 1.0 - 1e-6 and abs(q) < 1e6:
+        return int(f)
+    return math.floor(a / res)
+
+
 @numba.njit(cache=True, nogil=True)
 def _sq_thresholds(res: float, band_dist: float, unsure_dist: float
                    ) -> tuple[int, int]:  # pragma: no cover - compiled
@@ -744,22 +758,35 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     for q in range(fine_x.size):
         reach = max(reach, abs(float(fine_x[q])), abs(float(fine_y[q])))
     margin = math.ceil(reach * math.sqrt(2.0)) + 2
+    # Flat views for the outline look-ups of poses well inside the window: one int32 index
+    # per outline point, computed in a loop LLVM vectorises, then the look-ups.
+    flat_ok = (data.shape[0] == sq.shape[0] and data.shape[1] == sq.shape[1]
+               and data.size < 2**31 - 1)
+    data_f = np.ascontiguousarray(data).reshape(data.size)
+    sq_f = np.ascontiguousarray(sq).reshape(sq.size)
+    stride = float(data.shape[1])
+    flat_off = (off_y * data.shape[1] + off_x) if flat_ok else 0
+    nco = coarse_x.size
+    nfi = fine_x.size
+    idx = np.empty(max(nco, nfi), dtype=np.int32)
     nr = vs.size
     nl_c = lut_centre.size - 1
     nl_o = lut_outline.size - 1
     inv = 1.0 / res
     sin0 = math.sin(theta0)
     cos0 = math.cos(theta0)
+    npr = min(max(n_prunable, 0), nr)
     cost = np.empty(nr, dtype=np.float64)
     x_end = np.empty(nr, dtype=np.float64)
     y_end = np.empty(nr, dtype=np.float64)
     th_end = np.empty(nr, dtype=np.float64)
     n = np.empty(nr, dtype=np.intp)
+    first = np.empty(nr + 1, dtype=np.intp)
     last_ix = np.empty(nr, dtype=np.intp)
     last_iy = np.empty(nr, dtype=np.intp)
-    cd_r = np.empty(nr, dtype=np.float64)
-    sd_r = np.empty(nr, dtype=np.float64)
+    same_as = np.empty(nr, dtype=np.intp)
     multi = False
+    total = 0
     for r in range(nr):
         a = abs(vs[r]) * sim_time / sim_granularity
         b = abs(ws[r]) / angular_sim_granularity
@@ -767,8 +794,32 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         n[r] = m if m > 1 else 1
         if n[r] > 1:
             multi = True
-    # End points first (the same recurrence as the costing below, so the same values).
+        first[r] = total  # the stored points k = 1 .. n - 1 of rollout r
+        total += n[r] - 1
+        # An always-costed rollout with the same (v, w) as an earlier one (the rotations in
+        # place clamped to +-min_in_place) has the same points, end and cost: not redone.
+        same_as[r] = r
+        if r >= npr:
+            for q in range(npr, r):
+                if same_as[q] == q and vs[q] == vs[r] and ws[q] == ws[r] \
+                        and math.copysign(1.0, vs[q]) == math.copysign(1.0, vs[r]) \
+                        and math.copysign(1.0, ws[q]) == math.copysign(1.0, ws[r]):
+                    same_as[r] = q
+                    break
+    first[nr] = total
+    # Headings (cos, sin) of every point by the recurrence, kept for the costing, and the
+    # end points.
+    c_pt = np.empty(total, dtype=np.float64)
+    s_pt = np.empty(total, dtype=np.float64)
     for r in range(nr):
+        q = same_as[r]
+        if q != r:
+            x_end[r] = x_end[q]
+            y_end[r] = y_end[q]
+            th_end[r] = th_end[q]
+            last_ix[r] = last_ix[q]
+            last_iy[r] = last_iy[q]
+            continue
         v = vs[r]
         wr = ws[r]
         step = sim_time / n[r]
@@ -777,31 +828,30 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         dphi = wr * step
         cd = math.cos(dphi)
         sd = math.sin(dphi)
-        cd_r[r] = cd
-        sd_r[r] = sd
         c_th = cos0
         s_th = sin0
         x = x0
         y = y0
         th = theta0
+        f0 = first[r] - 1
         for k in range(1, n[r]):
-            t = float(k) * step
-            th = theta0 + wr * t
             c_th, s_th = _rotate(c_th, s_th, cd, sd)
+            c_pt[f0 + k] = c_th
+            s_pt[f0 + k] = s_th
         if n[r] > 1:
             t = float(n[r] - 1) * step
+            th = theta0 + wr * t
             x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
         x_end[r] = x
         y_end[r] = y
         th_end[r] = th
-        last_ix[r] = math.floor((x - origin_x) / res)
-        last_iy[r] = math.floor((y - origin_y) / res)
-    pd, gd = path_distances_along(last_ix, last_iy, path_x, path_y, remaining)
+        last_ix[r] = _cell_of(x - origin_x, inv, res)
+        last_iy[r] = _cell_of(y - origin_y, inv, res)
+    pd, gd = path_distances_packed(last_ix, last_iy, path_x, path_y, remaining)
     base = np.empty(nr, dtype=np.float64)
     for r in range(nr):
         base[r] = pdist_scale * pd[r] + gdist_scale * gd[r]
     # Costing order: the always-costed rollouts, then the prunable ones by increasing A.
-    npr = min(max(n_prunable, 0), nr)
     order = np.empty(nr + 1, dtype=np.intp)
     order[0] = -1  # the shared point k = 0 (the current pose) first
     for i in range(nr - npr):
@@ -820,9 +870,11 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             wr = 0.0
             k_lo, k_hi = 0, 1
             step = 0.0
-            cd = 1.0
-            sd = 0.0
+            f0 = 0
         else:
+            if same_as[r] != r:  # costed before (an always-costed rollout comes in order)
+                cost[r] = cost[same_as[r]]
+                continue
             if r < npr and base[r] > bound:
                 cost[r] = np.inf  # cannot be the cheapest valid one
                 continue
@@ -830,25 +882,26 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             wr = ws[r]
             k_lo, k_hi = 1, n[r]
             step = sim_time / n[r]
-            cd = cd_r[r]
-            sd = sd_r[r]
+            f0 = first[r] - 1
         straight = abs(wr) < 1e-9
         vw = v / (1.0 if straight else wr)
-        c_th = cos0
-        s_th = sin0
         hr = h0
         orr = o0
         cut = False
         x = x0
         y = y0
+        c_th = cos0
+        s_th = sin0
         for k in range(k_lo, k_hi):
             if hr and r >= 0:
                 break
-            t = float(k) * step
-            c_th, s_th = _rotate(c_th, s_th, cd, sd)
-            x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
-            ix = math.floor((x - origin_x) / res)
-            iy = math.floor((y - origin_y) / res)
+            if k > 0:
+                t = float(k) * step
+                c_th = c_pt[f0 + k]
+                s_th = s_pt[f0 + k]
+                x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
+            ix = _cell_of(x - origin_x, inv, res)
+            iy = _cell_of(y - origin_y, inv, res)
             if 0 <= ix < w and 0 <= iy < h:
                 c = int(data[iy + off_y, ix + off_x])
                 s = int(sq[iy + off_y, ix + off_x])
@@ -866,39 +919,58 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                 cs = np.float32(c_th)
                 sn = np.float32(s_th)
                 smin = 2**31 - 1
-                # far enough inside the window, every outline cell is in it: no bounds tests
+                # far enough inside the window, every outline cell is in it: no bounds
+                # tests, flat indices
                 inner = margin <= ix < w - margin and margin <= iy < h - margin
-                for q in range(coarse_x.size):
-                    jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
-                    jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
-                    if inner:
-                        sqq = int(sq[jy + off_y, jx + off_x])
-                    else:
+                if inner and flat_ok:
+                    for q in range(nco):
+                        fx = gx + (cs * coarse_x[q] - sn * coarse_y[q])
+                        fy = gy + (sn * coarse_x[q] + cs * coarse_y[q])
+                        idx[q] = np.int32(np.floor(np.float64(fy)) * stride
+                                          + np.floor(np.float64(fx)))
+                    for q in range(nco):
+                        sqq = int(sq_f[flat_off + idx[q]])
+                        if sqq < smin:
+                            smin = sqq
+                else:
+                    for q in range(nco):
+                        jx = math.floor(np.float64(gx + (cs * coarse_x[q] - sn * coarse_y[q])))
+                        jy = math.floor(np.float64(gy + (sn * coarse_x[q] + cs * coarse_y[q])))
                         sqq = int(sq[jy + off_y, jx + off_x]) \
                             if 0 <= jx < w and 0 <= jy < h else 0
-                    if sqq < smin:
-                        smin = sqq
-                        if smin == 0:  # nothing is lower
-                            break
+                        if sqq < smin:
+                            smin = sqq
+                            if smin == 0:  # nothing is lower
+                                break
                 lo = float(lut_outline[min(smin, nl_o)])
                 if lo > o:
                     o = lo
                 if smin < s_unsure:  # the smallest outline distance <= unsure_dist
                     fmax = 0
-                    for q in range(fine_x.size):
-                        jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
-                        jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
-                        if inner:
-                            cq = int(data[jy + off_y, jx + off_x])
-                        else:
+                    if inner and flat_ok:
+                        for q in range(nfi):
+                            fx = gx + (cs * fine_x[q] - sn * fine_y[q])
+                            fy = gy + (sn * fine_x[q] + cs * fine_y[q])
+                            idx[q] = np.int32(np.floor(np.float64(fy)) * stride
+                                              + np.floor(np.float64(fx)))
+                        for q in range(nfi):
+                            cq = int(data_f[flat_off + idx[q]])
+                            if cq > fmax:
+                                fmax = cq
+                        if fmax >= 254:  # lethal or unknown under the outline: a collision
+                            hp = True
+                    else:
+                        for q in range(nfi):
+                            jx = math.floor(np.float64(gx + (cs * fine_x[q] - sn * fine_y[q])))
+                            jy = math.floor(np.float64(gy + (sn * fine_x[q] + cs * fine_y[q])))
                             cq = int(data[jy + off_y, jx + off_x]) \
                                 if 0 <= jx < w and 0 <= jy < h else 255
-                        if cq > fmax:
-                            fmax = cq
-                        if cq >= 254:  # lethal or unknown under the outline: a collision
-                            hp = True
-                            if r >= 0:  # (point 0's cost counts for every row: finish it)
-                                break
+                            if cq > fmax:
+                                fmax = cq
+                            if cq >= 254:  # lethal or unknown under the outline: a collision
+                                hp = True
+                                if r >= 0:  # (point 0's cost counts for every row: finish it)
+                                    break
                     if fmax > o:
                         o = float(fmax)
             if r < 0:
@@ -993,6 +1065,52 @@ def path_distances_along(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
                 j += 1
         pd[i] = float(best)
         gd[i] = float(best) + remaining[bj]
+    return pd, gd
+
+
+@numba.njit(cache=True, nogil=True)
+def path_distances_packed(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
+                          remaining: F64Array) -> tuple[F64Array, F64Array]:  # pragma: no cover
+    """:func:`path_distances` (the same values), brute force over every path cell with one
+    int32 key per (query, cell): ``m * 65536 + (65535 - j)`` for the 4-connected distance
+    ``m`` to cell ``j``, whose minimum is the nearest cell, the last one on ties; a min
+    reduction over contiguous int32 arrays, which LLVM vectorises (8 lanes with AVX2), so
+    all of a DWA call's ~280 end points cost a few us. Falls back to :func:`path_distances`
+    when a key could overflow (more than 65535 cells, or coordinates spanning 32767 cells
+    or more)."""
+    npath = px.size
+    nq = qx.size
+    if npath == 0 or npath > 65535 or nq == 0:
+        return path_distances(qx, qy, px, py, remaining)
+    lo_x = min(qx.min(), px.min())
+    hi_x = max(qx.max(), px.max())
+    lo_y = min(qy.min(), py.min())
+    hi_y = max(qy.max(), py.max())
+    if (hi_x - lo_x) + (hi_y - lo_y) >= 32767:
+        return path_distances(qx, qy, px, py, remaining)
+    # coordinates relative to the lower corner: 0 .. 32766, so no int32 term overflows
+    kx = np.empty(npath, dtype=np.int32)
+    ky = np.empty(npath, dtype=np.int32)
+    kj = np.empty(npath, dtype=np.int32)
+    for j in range(npath):
+        kx[j] = np.int32(px[j] - lo_x)
+        ky[j] = np.int32(py[j] - lo_y)
+        kj[j] = np.int32(65535 - j)
+    pd = np.empty(nq, dtype=np.float64)
+    gd = np.empty(nq, dtype=np.float64)
+    big = np.int32(65536)
+    for i in range(nq):
+        x = np.int32(qx[i] - lo_x)
+        y = np.int32(qy[i] - lo_y)
+        best = np.int32(2**31 - 1)
+        for j in range(npath):
+            m = np.int32(np.abs(np.int32(x - kx[j])) + np.abs(np.int32(y - ky[j])))
+            k = np.int32(m * big + kj[j])
+            best = min(best, k)
+        m_best = best >> 16
+        bj = 65535 - (best & 0xFFFF)
+        pd[i] = float(m_best)
+        gd[i] = float(m_best) + remaining[bj]
     return pd, gd
 
 
@@ -1175,7 +1293,7 @@ def dwa_plan(path: F64Array, x0: float, y0: float, theta0: float, v: float, w: f
         ly = y_end[r] + hl * math.sin(th_end[r])
         lix[j] = math.floor((lx - origin_x) / res)
         liy[j] = math.floor((ly - origin_y) / res)
-    ahead = path_distances_along(lix, liy, path_x, path_y, remaining)[1]
+    ahead = path_distances_packed(lix, liy, path_x, path_y, remaining)[1]
     best_cost = cost[best] if best >= 0 else -1.0
     j0 = -1
     for j in range(nw):
@@ -1232,6 +1350,7 @@ def warm_up() -> float:
     rollout_trajectory(0.1, 0.1, 2, 3, 1.0, 0.0, 0.0, 0.0)
     path_distances(i1, i1, i1, i1, z64)
     path_distances_along(i1, i1, i1, i1, z64)
+    path_distances_packed(i1, i1, i1, i1, z64)
     b2 = np.zeros((2, 2), dtype=np.bool_)
     b2 = roll_window(b2, 1, 0)
     roll_into(b2, b2.copy(), 1, 0)
