@@ -760,12 +760,12 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     margin = math.ceil(reach * math.sqrt(2.0)) + 2
     # Flat views for the outline look-ups of poses well inside the window: one int32 index
     # per outline point, computed in a loop LLVM vectorises, then the look-ups.
-    flat_ok = (data.shape[0] == sq.shape[0] and data.shape[1] == sq.shape[1]
-               and data.size < 2**31 - 1)
+    if data.shape[0] != sq.shape[0] or data.shape[1] != sq.shape[1] or data.size >= 2**31:
+        raise ValueError("data and sq must have one shape of fewer than 2**31 cells")
     data_f = np.ascontiguousarray(data).reshape(data.size)
     sq_f = np.ascontiguousarray(sq).reshape(sq.size)
     stride = float(data.shape[1])
-    flat_off = (off_y * data.shape[1] + off_x) if flat_ok else 0
+    flat_off = off_y * data.shape[1] + off_x
     nco = coarse_x.size
     nfi = fine_x.size
     idx = np.empty(max(nco, nfi), dtype=np.int32)
@@ -785,6 +785,15 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     last_ix = np.empty(nr, dtype=np.intp)
     last_iy = np.empty(nr, dtype=np.intp)
     same_as = np.empty(nr, dtype=np.intp)
+    # Rollouts with the same turn rate (bit for bit) and step count have the same headings
+    # (the same step angle, the same recurrence): one stored chain for them all (the forward
+    # candidates of one turn rate at speeds of the same step count; ~80 chains for 260).
+    wbits = np.ascontiguousarray(ws).view(np.int64)
+    hbits = 4
+    while (1 << hbits) < 2 * nr:
+        hbits += 1
+    hmask = (1 << hbits) - 1
+    slot_r = np.full(1 << hbits, -1, dtype=np.intp)
     multi = False
     total = 0
     for r in range(nr):
@@ -794,23 +803,34 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         n[r] = m if m > 1 else 1
         if n[r] > 1:
             multi = True
-        first[r] = total  # the stored points k = 1 .. n - 1 of rollout r
-        total += n[r] - 1
+        hv = (np.uint64(wbits[r]) + np.uint64(n[r])) * np.uint64(0x9E3779B97F4A7C15)
+        slot = np.int64(hv >> np.uint64(64 - hbits))
+        while True:
+            q = slot_r[slot]
+            if q < 0:
+                slot_r[slot] = r
+                first[r] = total  # its stored points k = 1 .. n - 1
+                total += n[r] - 1
+                break
+            if wbits[q] == wbits[r] and n[q] == n[r]:
+                first[r] = first[q]
+                break
+            slot = (slot + 1) & hmask
         # An always-costed rollout with the same (v, w) as an earlier one (the rotations in
         # place clamped to +-min_in_place) has the same points, end and cost: not redone.
         same_as[r] = r
         if r >= npr:
             for q in range(npr, r):
-                if same_as[q] == q and vs[q] == vs[r] and ws[q] == ws[r] \
-                        and math.copysign(1.0, vs[q]) == math.copysign(1.0, vs[r]) \
-                        and math.copysign(1.0, ws[q]) == math.copysign(1.0, ws[r]):
+                if same_as[q] == q and vs[q] == vs[r] and wbits[q] == wbits[r] \
+                        and math.copysign(1.0, vs[q]) == math.copysign(1.0, vs[r]):
                     same_as[r] = q
                     break
     first[nr] = total
-    # Headings (cos, sin) of every point by the recurrence, kept for the costing, and the
-    # end points.
+    # Headings (cos, sin) of every point by the recurrence, once per chain, kept for the
+    # costing; then the end points.
     c_pt = np.empty(total, dtype=np.float64)
     s_pt = np.empty(total, dtype=np.float64)
+    done = np.zeros(total + 1, dtype=np.bool_)  # per chain, at its first point's slot
     for r in range(nr):
         q = same_as[r]
         if q != r:
@@ -825,23 +845,26 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         step = sim_time / n[r]
         straight = abs(wr) < 1e-9
         vw = v / (1.0 if straight else wr)
-        dphi = wr * step
-        cd = math.cos(dphi)
-        sd = math.sin(dphi)
-        c_th = cos0
-        s_th = sin0
+        f0 = first[r] - 1
+        if n[r] > 1 and not done[first[r]]:
+            done[first[r]] = True
+            dphi = wr * step
+            cd = math.cos(dphi)
+            sd = math.sin(dphi)
+            c_th = cos0
+            s_th = sin0
+            for k in range(1, n[r]):
+                c_th, s_th = _rotate(c_th, s_th, cd, sd)
+                c_pt[f0 + k] = c_th
+                s_pt[f0 + k] = s_th
         x = x0
         y = y0
         th = theta0
-        f0 = first[r] - 1
-        for k in range(1, n[r]):
-            c_th, s_th = _rotate(c_th, s_th, cd, sd)
-            c_pt[f0 + k] = c_th
-            s_pt[f0 + k] = s_th
         if n[r] > 1:
             t = float(n[r] - 1) * step
             th = theta0 + wr * t
-            x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
+            x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_pt[f0 + n[r] - 1],
+                              s_pt[f0 + n[r] - 1])
         x_end[r] = x
         y_end[r] = y
         th_end[r] = th
@@ -863,48 +886,85 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     bound = np.inf
     h0 = False
     o0 = 0.0
+    # Per rollout, its points' cells first (a loop LLVM vectorises: divisions, floors,
+    # bounds, flat indices, the outline's float32 inputs), then the look-ups and the logic.
+    kbuf = 1
+    for r in range(nr):
+        kbuf = max(kbuf, n[r])
+    xb = np.empty(kbuf, dtype=np.float64)
+    yb = np.empty(kbuf, dtype=np.float64)
+    cb = np.empty(kbuf, dtype=np.float64)
+    sb = np.empty(kbuf, dtype=np.float64)
+    fidx = np.empty(kbuf, dtype=np.int32)
+    inner_b = np.empty(kbuf, dtype=np.bool_)
+    gxb = np.empty(kbuf, dtype=np.float32)
+    gyb = np.empty(kbuf, dtype=np.float32)
+    csb = np.empty(kbuf, dtype=np.float32)
+    snb = np.empty(kbuf, dtype=np.float32)
+    wf = float(w)
+    hf = float(h)
+    mf = float(margin)
+    off_xf = float(off_x)
+    off_yf = float(off_y)
     for oi in range(nr + 1):
         r = order[oi]
         if r < 0:
-            v = 0.0
-            wr = 0.0
-            k_lo, k_hi = 0, 1
-            step = 0.0
-            f0 = 0
+            m = 1  # the shared point k = 0 (the current pose)
+            xb[0] = x0
+            yb[0] = y0
+            cb[0] = cos0
+            sb[0] = sin0
         else:
             if same_as[r] != r:  # costed before (an always-costed rollout comes in order)
                 cost[r] = cost[same_as[r]]
                 continue
-            if r < npr and base[r] > bound:
-                cost[r] = np.inf  # cannot be the cheapest valid one
+            # its cost is at least A + occdist_scale * (point 0's cost), as point 0's cost
+            # counts for every rollout: if that exceeds the bound it cannot be the cheapest
+            if r < npr and base[r] + occdist_scale * o0 > bound:
+                cost[r] = np.inf
                 continue
+            m = n[r] - 1  # the points k = 1 .. n - 1
             v = vs[r]
             wr = ws[r]
-            k_lo, k_hi = 1, n[r]
             step = sim_time / n[r]
-            f0 = first[r] - 1
-        straight = abs(wr) < 1e-9
-        vw = v / (1.0 if straight else wr)
+            f0 = first[r]
+            if abs(wr) < 1e-9:  # a straight line
+                for j in range(m):
+                    vt = v * (float(j + 1) * step)
+                    xb[j] = x0 + vt * cos0
+                    yb[j] = y0 + vt * sin0
+                    cb[j] = c_pt[f0 + j]
+                    sb[j] = s_pt[f0 + j]
+            else:
+                vw = v / wr
+                for j in range(m):
+                    c_th = c_pt[f0 + j]
+                    s_th = s_pt[f0 + j]
+                    xb[j] = x0 + vw * (s_th - sin0)
+                    yb[j] = y0 - vw * (c_th - cos0)
+                    cb[j] = c_th
+                    sb[j] = s_th
+        for j in range(m):
+            ixf = np.floor((xb[j] - origin_x) / res)
+            iyf = np.floor((yb[j] - origin_y) / res)
+            ins = (ixf >= 0.0) & (ixf < wf) & (iyf >= 0.0) & (iyf < hf)
+            fl = np.int32((iyf + off_yf) * stride + (ixf + off_xf))
+            fidx[j] = fl if ins else np.int32(-1)
+            inner_b[j] = (ixf >= mf) & (ixf < wf - mf) & (iyf >= mf) & (iyf < hf - mf)
+            gxb[j] = np.float32((xb[j] - origin_x) * inv)
+            gyb[j] = np.float32((yb[j] - origin_y) * inv)
+            csb[j] = np.float32(cb[j])
+            snb[j] = np.float32(sb[j])
         hr = h0
         orr = o0
         cut = False
-        x = x0
-        y = y0
-        c_th = cos0
-        s_th = sin0
-        for k in range(k_lo, k_hi):
+        for j in range(m):
             if hr and r >= 0:
                 break
-            if k > 0:
-                t = float(k) * step
-                c_th = c_pt[f0 + k]
-                s_th = s_pt[f0 + k]
-                x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
-            ix = _cell_of(x - origin_x, inv, res)
-            iy = _cell_of(y - origin_y, inv, res)
-            if 0 <= ix < w and 0 <= iy < h:
-                c = int(data[iy + off_y, ix + off_x])
-                s = int(sq[iy + off_y, ix + off_x])
+            fi = fidx[j]
+            if fi >= 0:
+                c = int(data_f[fi])
+                s = int(sq_f[fi])
             else:
                 c = 255
                 s = 0
@@ -914,15 +974,15 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             if lc > o:
                 o = lc
             if not hp and s < s_band:  # dist < band_dist
-                gx = np.float32((x - origin_x) * inv)
-                gy = np.float32((y - origin_y) * inv)
-                cs = np.float32(c_th)
-                sn = np.float32(s_th)
+                gx = gxb[j]
+                gy = gyb[j]
+                cs = csb[j]
+                sn = snb[j]
                 smin = 2**31 - 1
                 # far enough inside the window, every outline cell is in it: no bounds
                 # tests, flat indices
-                inner = margin <= ix < w - margin and margin <= iy < h - margin
-                if inner and flat_ok:
+                inner = inner_b[j]
+                if inner:
                     for q in range(nco):
                         fx = gx + (cs * coarse_x[q] - sn * coarse_y[q])
                         fy = gy + (sn * coarse_x[q] + cs * coarse_y[q])
@@ -947,7 +1007,7 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                     o = lo
                 if smin < s_unsure:  # the smallest outline distance <= unsure_dist
                     fmax = 0
-                    if inner and flat_ok:
+                    if inner:
                         for q in range(nfi):
                             fx = gx + (cs * fine_x[q] - sn * fine_y[q])
                             fy = gy + (sn * fine_x[q] + cs * fine_y[q])
@@ -1088,14 +1148,30 @@ def path_distances_packed(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray
     hi_y = max(qy.max(), py.max())
     if (hi_x - lo_x) + (hi_y - lo_y) >= 32767:
         return path_distances(qx, qy, px, py, remaining)
-    # coordinates relative to the lower corner: 0 .. 32766, so no int32 term overflows
+    # Path cells that cannot be nearest to any query are left out (as path_distances does:
+    # farther from the queries' bounding box than some cell is from all its corners, so
+    # strictly farther than the nearest). Coordinates relative to the lower corner: 0 ..
+    # 32766, so no int32 term overflows.
+    qx0 = qx.min()
+    qx1 = qx.max()
+    qy0 = qy.min()
+    qy1 = qy.max()
+    far_min = np.int64(2**62)
+    for j in range(npath):
+        f = max(abs(px[j] - qx0), abs(px[j] - qx1)) + max(abs(py[j] - qy0), abs(py[j] - qy1))
+        if f < far_min:
+            far_min = f
     kx = np.empty(npath, dtype=np.int32)
     ky = np.empty(npath, dtype=np.int32)
     kj = np.empty(npath, dtype=np.int32)
+    nk = 0
     for j in range(npath):
-        kx[j] = np.int32(px[j] - lo_x)
-        ky[j] = np.int32(py[j] - lo_y)
-        kj[j] = np.int32(65535 - j)
+        near = max(max(qx0 - px[j], px[j] - qx1), 0) + max(max(qy0 - py[j], py[j] - qy1), 0)
+        if near <= far_min:
+            kx[nk] = np.int32(px[j] - lo_x)
+            ky[nk] = np.int32(py[j] - lo_y)
+            kj[nk] = np.int32(65535 - j)
+            nk += 1
     pd = np.empty(nq, dtype=np.float64)
     gd = np.empty(nq, dtype=np.float64)
     big = np.int32(65536)
@@ -1103,7 +1179,7 @@ def path_distances_packed(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray
         x = np.int32(qx[i] - lo_x)
         y = np.int32(qy[i] - lo_y)
         best = np.int32(2**31 - 1)
-        for j in range(npath):
+        for j in range(nk):
             m = np.int32(np.abs(np.int32(x - kx[j])) + np.abs(np.int32(y - ky[j])))
             k = np.int32(m * big + kj[j])
             best = min(best, k)
