@@ -535,6 +535,20 @@ def costs_at(data: U8Array, origin_x: float, origin_y: float, res: float, xs: F6
     return out
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_of(a: float, inv: float, res: float) -> int:  # pragma: no cover - compiled
+    """``math.floor(a / res)`` exactly, by a multiplication where that is safe: ``a * inv``
+    (``inv = 1 / res`` rounded) is within 4 ulp of ``a / res``, so where it is below 1e6 in
+    magnitude and more than 1e-6 from an integer both have the same floor; otherwise (and for
+    NaN) the division."""
+    q = a * inv
+    f = math.floor(q)
+    d = q - f
+    if d > 1e-6 and d < 1.0 - 1e-6 and abs(q) < 1e6:
+        return int(f)
+    return math.floor(a / res)
+
+
 @numba.njit(cache=True, nogil=True)
 def dwa_candidates(v_min: float, dv: float, nv: int, w_min: float, dw: float, nw: int,
                    forward: bool, min_in_place: float, escape_vel: float
@@ -581,6 +595,9 @@ def densify(s: F64Array, px: F64Array, py: F64Array, step: float
     qx = np.empty(m + 1, dtype=np.float64)
     qy = np.empty(m + 1, dtype=np.float64)
     j = 0
+    j_sl = -1  # the segment whose slopes are in sl_x, sl_y
+    sl_x = 0.0
+    sl_y = 0.0
     for i in range(m + 1):
         x = float(i) * step if i < m else end
         while j + 1 < n and s[j + 1] <= x:
@@ -589,20 +606,26 @@ def densify(s: F64Array, px: F64Array, py: F64Array, step: float
             qx[i] = px[j]
             qy[i] = py[j]
             continue
-        den = s[j + 1] - s[j]
-        for c in range(2):
-            v = px if c == 0 else py
-            slope = (v[j + 1] - v[j]) / den
-            r = slope * (x - s[j]) + v[j]
-            if np.isnan(r):
-                r = slope * (x - s[j + 1]) + v[j + 1]
-                if np.isnan(r) and v[j] == v[j + 1]:
-                    r = v[j]
-            if c == 0:
-                qx[i] = r
-            else:
-                qy[i] = r
+        if j != j_sl:  # (the same division for every point of a segment: once)
+            den = s[j + 1] - s[j]
+            sl_x = (px[j + 1] - px[j]) / den
+            sl_y = (py[j + 1] - py[j]) / den
+            j_sl = j
+        qx[i] = _interp_at(x, s[j], s[j + 1], px[j], px[j + 1], sl_x)
+        qy[i] = _interp_at(x, s[j], s[j + 1], py[j], py[j + 1], sl_y)
     return qx, qy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _interp_at(x: float, s0: float, s1: float, v0: float, v1: float, slope: float
+               ) -> float:  # pragma: no cover - compiled
+    """numpy's ``interp`` on the segment (s0, v0) - (s1, v1) of slope ``slope``."""
+    r = slope * (x - s0) + v0
+    if np.isnan(r):
+        r = slope * (x - s1) + v1
+        if np.isnan(r) and v0 == v1:
+            r = v0
+    return r
 
 
 @numba.njit(cache=True, nogil=True)
@@ -615,9 +638,10 @@ def path_cells(px: F64Array, py: F64Array, origin_x: float, origin_y: float, res
     ix = np.empty(n, dtype=np.intp)
     iy = np.empty(n, dtype=np.intp)
     m = 0
+    inv = 1.0 / res
     for i in range(n):
-        cx = math.floor((px[i] - origin_x) / res)
-        cy = math.floor((py[i] - origin_y) / res)
+        cx = _cell_of(px[i] - origin_x, inv, res)
+        cy = _cell_of(py[i] - origin_y, inv, res)
         if not (0 <= cx < width and 0 <= cy < height):
             continue
         if m > 0 and cx == ix[m - 1] and cy == iy[m - 1]:
@@ -658,17 +682,28 @@ def _arc_point(straight: bool, v: float, vw: float, t: float, x0: float, y0: flo
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _cell_of(a: float, inv: float, res: float) -> int:  # pragma: no cover - compiled
-    """``math.floor(a / res)`` exactly, by a multiplication where that is safe: ``a * inv``
-    (``inv = 1 / res`` rounded) is within 4 ulp of ``a / res``, so where it is below 1e6 in
-    magnitude and more than 1e-6 from an integer both have the same floor; otherwise (and for
-    NaN) the division."""
-    q = a * inv
-    f = math.floor(q)
-    d = q - f
-    if d > 1e-6 and d < 1.0 - 1e-6 and abs(q) < 1e6:
-        return int(f)
-    return math.floor(a / res)
+def _sift_down(heap: IntArray, size: int, i: int, key: F64Array) -> None:  # pragma: no cover
+    """Restore the min-heap ``heap[:size]`` of indices ordered by (``key[index]``, index)
+    below position ``i``."""
+    while True:
+        a = 2 * i + 1
+        if a >= size:
+            return
+        b = a + 1
+        if b < size:
+            ka = key[heap[a]]
+            kb = key[heap[b]]
+            if kb < ka or (kb == ka and heap[b] < heap[a]):
+                a = b
+        kc = key[heap[a]]
+        ki = key[heap[i]]
+        if kc < ki or (kc == ki and heap[a] < heap[i]):
+            t = heap[i]
+            heap[i] = heap[a]
+            heap[a] = t
+            i = a
+        else:
+            return
 
 
 @numba.njit(cache=True, nogil=True)
@@ -874,15 +909,27 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     base = np.empty(nr, dtype=np.float64)
     for r in range(nr):
         base[r] = pdist_scale * pd[r] + gdist_scale * gd[r]
-    # Costing order: the always-costed rollouts, then the prunable ones by increasing A.
-    order = np.empty(nr + 1, dtype=np.intp)
+    # Costing order: point 0, the always-costed rollouts, then the prunable ones by
+    # increasing A, first on ties (a stable sort's order), taken one at a time from a binary
+    # heap on (A, index): once one of them cannot be the cheapest, none of the rest can
+    # (their A is no lower, the bound no higher), so most of them are never ordered.
+    n_fixed = nr + 1 - npr
+    order = np.empty(n_fixed, dtype=np.intp)
     order[0] = -1  # the shared point k = 0 (the current pose) first
     for i in range(nr - npr):
         order[1 + i] = npr + i
-    if npr > 0:
-        srt = np.argsort(base[:npr], kind="mergesort")
-        for i in range(npr):
-            order[1 + nr - npr + i] = srt[i]
+    heap = np.empty(npr, dtype=np.intp)
+    has_nan = False
+    for i in range(npr):
+        heap[i] = i
+        if base[i] != base[i]:
+            has_nan = True
+    if has_nan:  # (no order for a heap: numpy's stable sort, taken in turn)
+        heap[:] = np.argsort(base[:npr], kind="mergesort")[::-1]
+    else:
+        for i in range(npr // 2 - 1, -1, -1):
+            _sift_down(heap, npr, i, base)
+    hsize = npr
     bound = np.inf
     h0 = False
     o0 = 0.0
@@ -906,8 +953,22 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     mf = float(margin)
     off_xf = float(off_x)
     off_yf = float(off_y)
-    for oi in range(nr + 1):
-        r = order[oi]
+    oi = 0
+    while True:
+        if oi < n_fixed:
+            r = order[oi]
+            oi += 1
+        elif hsize > 0:
+            hsize -= 1
+            if has_nan:
+                r = heap[hsize]
+            else:
+                r = heap[0]
+                if hsize > 0:
+                    heap[0] = heap[hsize]
+                    _sift_down(heap, hsize, 0, base)
+        else:
+            break
         if r < 0:
             m = 1  # the shared point k = 0 (the current pose)
             xb[0] = x0
@@ -922,7 +983,9 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             # counts for every rollout: if that exceeds the bound it cannot be the cheapest
             if r < npr and base[r] + occdist_scale * o0 > bound:
                 cost[r] = np.inf
-                continue
+                for i in range(hsize):  # the rest: no lower A
+                    cost[heap[i]] = np.inf
+                break
             m = n[r] - 1  # the points k = 1 .. n - 1
             v = vs[r]
             wr = ws[r]
