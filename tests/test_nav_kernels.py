@@ -541,6 +541,78 @@ def test_path_distances_along_equals_path_distances() -> None:
     assert n_long > 50
 
 
+def test_path_distances_packed_equals_path_distances() -> None:
+    """The packed brute force (int32 keys, the cells that cannot be nearest left out) gives
+    ``path_distances``' values (the last nearest cell on ties) for random paths and queries,
+    including paths with repeated and crossing cells, any ``remaining``, and the fall-backs
+    (coordinates spanning >= 32767 cells, more than 65535 path cells)."""
+    rng = np.random.default_rng(21)
+    for it in range(600):
+        npath = int(rng.integers(1, 200))
+        spread = int(rng.choice([3, 30, 300]))
+        px = rng.integers(-spread, spread, npath).astype(np.intp)
+        py = rng.integers(-spread, spread, npath).astype(np.intp)
+        if it % 2:  # a walk, as path_cells makes them
+            px = np.cumsum(rng.integers(-1, 2, npath)).astype(np.intp)
+            py = np.cumsum(rng.integers(-1, 2, npath)).astype(np.intp)
+        remaining = rng.random(npath) * 100.0
+        nq = int(rng.integers(1, 300))
+        qx = (rng.integers(-spread, spread, nq) + (px[0] if it % 3 == 0 else 0)).astype(np.intp)
+        qy = rng.integers(-spread, spread, nq).astype(np.intp)
+        want = kernels.path_distances(qx, qy, px, py, remaining)
+        got = kernels.path_distances_packed(qx, qy, px, py, remaining)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+    # fall-backs: a coordinate span too large for the keys, too many path cells
+    px = np.array([0, 40000], dtype=np.intp)
+    py = np.array([0, 5], dtype=np.intp)
+    q = np.array([39990, 3], dtype=np.intp)
+    want = kernels.path_distances(q, q, px, py, np.array([3.0, 0.0]))
+    got = kernels.path_distances_packed(q, q, px, py, np.array([3.0, 0.0]))
+    assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+    px = np.zeros(70000, dtype=np.intp)
+    py = np.zeros(70000, dtype=np.intp)
+    rem = np.arange(70000, dtype=np.float64)[::-1].copy()
+    got = kernels.path_distances_packed(q, q, px, py, rem)
+    want = kernels.path_distances(q, q, px, py, rem)
+    assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+
+
+def test_cell_of_equals_floor_division() -> None:
+    """``_cell_of(a, 1 / res, res)`` is ``floor(a / res)`` exactly, also next to cell
+    boundaries (multiples of ``res`` and their neighbouring floats), for large ``a`` and
+    for NaN-free extremes."""
+    rng = np.random.default_rng(5)
+    for res in (0.025, 0.05, 0.1, 0.01, 0.3, 1.0 / 3.0, 0.0125):
+        inv = 1.0 / res
+        a = np.concatenate([
+            rng.uniform(-20.0, 20.0, 20000), rng.uniform(-1e5, 1e5, 2000) * res,
+            rng.integers(-2000, 2000, 4000) * res, rng.uniform(-1e9, 1e9, 200)])
+        b = np.concatenate([a, np.nextafter(a, np.inf), np.nextafter(a, -np.inf)])
+        for x in b:
+            assert kernels._cell_of(float(x), inv, res) == math.floor(x / res), (x, res)
+
+
+def test_heap_order_is_the_stable_sort() -> None:
+    """The DWA's heap of candidates (``_sift_down``) pops them in the order of numpy's
+    stable argsort of their A values (ties by index), as the scoring's order was."""
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        n = int(rng.integers(1, 300))
+        key = np.round(rng.random(n) * rng.choice([3, 30, 1000])) * 0.72
+        heap = np.arange(n, dtype=np.intp)
+        for i in range(n // 2 - 1, -1, -1):
+            kernels._sift_down(heap, n, i, key)
+        out = []
+        size = n
+        while size > 0:
+            out.append(int(heap[0]))
+            size -= 1
+            if size > 0:
+                heap[0] = heap[size]
+                kernels._sift_down(heap, size, 0, key)
+        assert out == np.argsort(key, kind="stable").tolist()
+
+
 def test_cost_at_equals_numpy() -> None:
     """The compiled ``Costmap.cost_at`` equals the numpy look-up (255 off the grid; NaN and
     huge coordinates included)."""
