@@ -505,6 +505,18 @@ def test_sq_thresholds_split_the_distances() -> None:
             d = (np.sqrt(sq.astype(np.float32)) * np.float32(res)).astype(np.float64)
             assert np.array_equal(sq < s_band, d < band)
             assert np.array_equal(sq < s_uns, d <= band)
+    # bands exactly at a held distance and next to it (the search starts from an estimate)
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        res = float(rng.choice([0.025, 0.05, 0.0333, 0.1]))
+        k = int(rng.integers(0, 3000))
+        exact = float(np.float64(np.sqrt(np.float32(k)) * np.float32(res)))
+        for band in (exact, np.nextafter(exact, 0.0), np.nextafter(exact, 1.0)):
+            s_band, s_uns = kernels._sq_thresholds(res, float(band), float(band))
+            sq = np.arange(max(s_band, s_uns) + 10)
+            d = (np.sqrt(sq.astype(np.float32)) * np.float32(res)).astype(np.float64)
+            assert np.array_equal(sq < s_band, d < band)
+            assert np.array_equal(sq < s_uns, d <= band)
 
 
 def test_path_distances_along_equals_path_distances() -> None:

@@ -714,14 +714,31 @@ def _sq_thresholds(res: float, band_dist: float, unsure_dist: float
     distance is ``<= unsure_dist`` exactly ``s < S_unsure`` (the distance is non-decreasing
     in ``s``)."""
     r32 = np.float32(res)
-    s_band = 0
+    # from an estimate, down while the one below is not inside, then up while inside: the
+    # first one not inside, as counting up from 0 finds it (the test holds on a prefix)
+    s_band = _sq_start(band_dist, res)
+    while s_band > 0 and not np.float64(np.sqrt(np.float32(s_band - 1)) * r32) < band_dist:
+        s_band -= 1
     while np.float64(np.sqrt(np.float32(s_band)) * r32) < band_dist and s_band < 2**30:
         s_band += 1
-    s_unsure = 0
+    s_unsure = _sq_start(unsure_dist, res)
+    while s_unsure > 0 \
+            and not np.float64(np.sqrt(np.float32(s_unsure - 1)) * r32) <= unsure_dist:
+        s_unsure -= 1
     while np.float64(np.sqrt(np.float32(s_unsure)) * r32) <= unsure_dist \
             and s_unsure < 2**30:
         s_unsure += 1
     return s_band, s_unsure
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sq_start(d: float, res: float) -> int:  # pragma: no cover - compiled
+    """A start near the squared cell distance of ``d`` (m) for :func:`_sq_thresholds` (0 for
+    a distance that is not a moderate positive number)."""
+    c = d / res
+    if not (c > 0.0 and c < 3.0e4):
+        return 0
+    return max(int(c * c) - 3, 0)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -905,10 +922,35 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         th_end[r] = th
         last_ix[r] = _cell_of(x - origin_x, inv, res)
         last_iy[r] = _cell_of(y - origin_y, inv, res)
-    pd, gd = path_distances_packed(last_ix, last_iy, path_x, path_y, remaining)
+    # The path distances of each distinct end cell (~30 for 281 rollouts) once.
+    slot_r[:] = -1
+    ux = np.empty(nr, dtype=np.intp)
+    uy = np.empty(nr, dtype=np.intp)
+    uid = np.empty(nr, dtype=np.intp)
+    nu = 0
+    for r in range(nr):
+        ex = last_ix[r]
+        ey = last_iy[r]
+        hv = (np.uint64(ex) * np.uint64(0x632BE59BD9B4E019) + np.uint64(ey)) \
+            * np.uint64(0x9E3779B97F4A7C15)
+        slot = np.int64(hv >> np.uint64(64 - hbits))
+        while True:
+            u = slot_r[slot]
+            if u < 0:
+                slot_r[slot] = nu
+                ux[nu] = ex
+                uy[nu] = ey
+                uid[r] = nu
+                nu += 1
+                break
+            if ux[u] == ex and uy[u] == ey:
+                uid[r] = u
+                break
+            slot = (slot + 1) & hmask
+    pd, gd = path_distances_packed(ux[:nu], uy[:nu], path_x, path_y, remaining)
     base = np.empty(nr, dtype=np.float64)
     for r in range(nr):
-        base[r] = pdist_scale * pd[r] + gdist_scale * gd[r]
+        base[r] = pdist_scale * pd[uid[r]] + gdist_scale * gd[uid[r]]
     # Costing order: point 0, the always-costed rollouts, then the prunable ones by
     # increasing A, first on ties (a stable sort's order), taken one at a time from a binary
     # heap on (A, index): once one of them cannot be the cheapest, none of the rest can
