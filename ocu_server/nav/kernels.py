@@ -782,13 +782,24 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
 
     Branch and bound over the first ``n_prunable`` rollouts (the forward candidates, of
     which the planner only wants the cheapest valid one, first on ties, and its cost): their
-    end points and ``A`` come first (cheap), then they are costed in increasing ``A``; as the
-    cost is ``A`` plus a non-negative term (and rounding is monotone), a rollout whose ``A``
+    end points and ``A`` come first (cheap), then they are costed in increasing ``A`` (first
+    on ties: taken one at a time from a binary heap on (A, index)); as the cost is ``A`` plus
+    ``occdist_scale * occ`` and ``occ`` is at least point 0's cost (which counts for every
+    rollout), and rounding is monotone, a rollout whose ``A + occdist_scale * occ0``
     exceeds the lowest valid cost found so far cannot be the cheapest and is not costed (its
-    cost is ``inf``); likewise one whose ``A + occdist_scale * occ`` exceeds it part-way
-    (``occ`` only grows along the rollout) stops being costed there (``inf``: it is dearer,
-    or a collision). The cheapest valid rollout, its index and its cost are exactly those
-    of costing all of them. The other rollouts are always costed.
+    cost is ``inf``), nor is any after it (their ``A`` is no lower); likewise one whose ``A +
+    occdist_scale * occ`` exceeds it part-way (``occ`` only grows along the rollout) stops
+    being costed there (``inf``: it is dearer, or a collision). The cheapest valid rollout,
+    its index and its cost are exactly those of costing all of them (~7 of 260 forward
+    candidates are costed on the sim_maze route). The other rollouts are always costed (an
+    always-costed one with the same (v, w) as an earlier one, e.g. rotations clamped to
+    ``+-min_in_place``, gets that one's results).
+
+    Work shared exactly: one heading chain per (turn rate, step count) (bit for bit the same
+    recurrence), the path distances once per distinct end cell (:func:`path_distances_packed`),
+    each costed rollout's cells (divisions, floors, bounds, flat indices) and the outline
+    indices in loops LLVM vectorises, float32 floors through float64 (an inline round, not a
+    call to libm's ``floorf``; the float64 value of a float32 is exact).
 
     The window may be a part of larger arrays: window cell (ix, iy), ``0 <= ix < win_w``,
     ``0 <= iy < win_h``, is array cell ``[iy + off_y, ix + off_x]`` (``win_w = -1``: the
@@ -796,7 +807,8 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     map, :meth:`Costmap.window_source`), so this equals scoring on a copy of the window.
 
     One flat loop on purpose: a per-point helper function costs ~10x more (every call
-    increments and decrements the reference counts of the arrays it is passed).
+    increments and decrements the reference counts of the arrays it is passed). ``data``
+    and ``sq`` must have one shape of fewer than 2**31 cells (int32 flat indices).
     """
     h, w = data.shape
     if win_w >= 0:
