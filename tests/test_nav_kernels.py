@@ -69,8 +69,9 @@ def _maze() -> StaticCostmap:
     return StaticCostmap.from_map(world)
 
 
+@pytest.mark.parametrize("dup", [False, True])
 @pytest.mark.parametrize("local", [False, True])
-def test_compiled_rollout_scoring_equals_numpy(local: bool) -> None:
+def test_compiled_rollout_scoring_equals_numpy(local: bool, dup: bool) -> None:
     """The compiled DWA scoring (costmaps with squared distances) and the numpy code (the
     same costmap without them) give identical costs, near and away from walls, in the static
     and in the laser-marked local costmap, and end points within 1e-12 m / rad (the kernel's
@@ -95,10 +96,13 @@ def test_compiled_rollout_scoring_equals_numpy(local: bool) -> None:
         if cells.shape[0] == 0:
             continue
         v0 = float(rng.uniform(0.1, 0.3))
-        vs = np.concatenate([np.repeat(np.linspace(v0, v0 + 0.1, 13), 20),
-                             np.zeros(20), [-0.1]])
-        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13),
-                             np.linspace(-0.8, 0.8, 20), [0.0]])
+        speeds = np.linspace(v0, v0 + 0.1, 13)
+        rot = np.linspace(-0.8, 0.8, 20)
+        if dup:
+            speeds = np.where(rng.random(13) < 0.6, v0, speeds)
+            rot = np.where(np.abs(rot) < 0.4, np.copysign(0.4, rot), rot)
+        vs = np.concatenate([np.repeat(speeds, 20), np.zeros(20), [-0.1]])
+        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13), rot, [0.0]])
         a = dwa._evaluate(pose, vs, ws, win, cells, remaining)
         b = dwa._evaluate(pose, vs, ws, plain, cells, remaining)
         assert np.array_equal(a.cost, b.cost)
@@ -128,11 +132,15 @@ def test_compiled_rollout_scoring_equals_numpy(local: bool) -> None:
     assert worst > 0.0  # the recurrence is a numerical change, not bit-identical
 
 
+@pytest.mark.parametrize("dup", [False, True])
 @pytest.mark.parametrize("local", [False, True])
-def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool) -> None:
+def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool, dup: bool) -> None:
     """Branch and bound over the forward candidates: the cheapest valid one (first on ties)
     and its cost are those of costing every candidate; every costed candidate has its full
-    cost; a pruned one (cost inf) costs more than the cheapest; the others are never pruned."""
+    cost; a pruned one (cost inf) costs more than the cheapest; the others are never pruned.
+    ``dup``: repeated candidates (some speeds equal, as a window with v_min = v_max makes
+    them; the rotations clamped to +-0.4 as min_in_place does), whose outcomes are derived
+    from the first copy's."""
     cm = _maze()
     world = box_map(5.0, 4.0, [(1.5, 0.0, 1.6, 2.6), (3.0, 1.4, 3.1, 4.0), (2.2, 1.0, 2.5, 1.3),
                                (0.9, 3.0, 1.0, 3.1)])
@@ -150,10 +158,13 @@ def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool) -> None:
         if cells.shape[0] == 0:
             continue
         v0 = float(rng.uniform(0.1, 0.3))
-        vs = np.concatenate([np.repeat(np.linspace(v0, v0 + 0.1, 13), 20),
-                             np.zeros(20), [-0.1]])
-        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13),
-                             np.linspace(-0.8, 0.8, 20), [0.0]])
+        speeds = np.linspace(v0, v0 + 0.1, 13)
+        rot = np.linspace(-0.8, 0.8, 20)
+        if dup:
+            speeds = np.where(rng.random(13) < 0.6, v0, speeds)
+            rot = np.where(np.abs(rot) < 0.4, np.copysign(0.4, rot), rot)
+        vs = np.concatenate([np.repeat(speeds, 20), np.zeros(20), [-0.1]])
+        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13), rot, [0.0]])
         nf = 260
         full = dwa._evaluate(pose, vs, ws, win, cells, remaining)
         pruned = dwa._evaluate(pose, vs, ws, win, cells, remaining, n_prunable=nf)

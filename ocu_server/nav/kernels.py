@@ -890,6 +890,25 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                     same_as[r] = q
                     break
     first[nr] = total
+    # A forward candidate with the same (v, w) as an earlier one (all speeds are one when
+    # the dynamic window has v_min = v_max, e.g. after turning in place) has the same points,
+    # end and A; it comes right after that one in the costing order, whose outcome then gives
+    # its own (see the costing loop), without costing it again.
+    vbits = np.ascontiguousarray(vs).view(np.int64)
+    slot_r[:] = -1
+    for r in range(npr):
+        hv = (np.uint64(vbits[r]) * np.uint64(0x632BE59BD9B4E019) + np.uint64(wbits[r])) \
+            * np.uint64(0x9E3779B97F4A7C15)
+        slot = np.int64(hv >> np.uint64(64 - hbits))
+        while True:
+            q = slot_r[slot]
+            if q < 0:
+                slot_r[slot] = r
+                break
+            if vbits[q] == vbits[r] and wbits[q] == wbits[r]:
+                same_as[r] = q
+                break
+            slot = (slot + 1) & hmask
     # Headings (cos, sin) of every point by the recurrence, once per chain, kept for the
     # costing; then the end points.
     c_pt = np.empty(total, dtype=np.float64)
@@ -987,6 +1006,8 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     bound = np.inf
     h0 = False
     o0 = 0.0
+    outcome = np.zeros(nr, dtype=np.int8)  # costed: 1 valid, 2 collided, 3 cut
+    orr_hit = np.empty(nr, dtype=np.float64)
     # Per rollout, its points' cells first (a loop LLVM vectorises: divisions, floors,
     # bounds, flat indices, the outline's float32 inputs), then the look-ups and the logic.
     kbuf = 1
@@ -1030,8 +1051,9 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             cb[0] = cos0
             sb[0] = sin0
         else:
-            if same_as[r] != r:  # costed before (an always-costed rollout comes in order)
-                cost[r] = cost[same_as[r]]
+            q = same_as[r]
+            if q != r and r >= npr:  # costed before (an always-costed one comes in order)
+                cost[r] = cost[q]
                 continue
             # its cost is at least A + occdist_scale * (point 0's cost), as point 0's cost
             # counts for every rollout: if that exceeds the bound it cannot be the cheapest
@@ -1040,6 +1062,19 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
                 for i in range(hsize):  # the rest: no lower A
                     cost[heap[i]] = np.inf
                 break
+            if q != r and outcome[q] > 0:
+                # a forward duplicate of q, costed before it (same A, lower index) with a
+                # bound no lower: costing it would follow q's points with this bound. Valid
+                # q of cost C: C if C <= bound (never cut), else cut (inf). Collided q:
+                # cut before the collision (inf) if the running maximum then, with this
+                # bound, exceeds it, else the same collision (-1). Cut q: cut too (inf).
+                if outcome[q] == 1:
+                    cost[r] = cost[q] if cost[q] <= bound else np.inf
+                elif outcome[q] == 2:
+                    cost[r] = np.inf if base[r] + occdist_scale * orr_hit[q] > bound else -1.0
+                else:
+                    cost[r] = np.inf
+                continue
             m = n[r] - 1  # the points k = 1 .. n - 1
             v = vs[r]
             wr = ws[r]
@@ -1163,10 +1198,14 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         if r >= 0:
             if cut:
                 cost[r] = np.inf
+                outcome[r] = 3
             elif hr:
                 cost[r] = -1.0
+                outcome[r] = 2
+                orr_hit[r] = orr  # the running maximum when it collided
             else:
                 cost[r] = base[r] + occdist_scale * orr
+                outcome[r] = 1
                 if r < npr and cost[r] < bound:
                     bound = cost[r]
     return cost, x_end, y_end, th_end, n
