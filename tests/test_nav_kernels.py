@@ -69,8 +69,9 @@ def _maze() -> StaticCostmap:
     return StaticCostmap.from_map(world)
 
 
+@pytest.mark.parametrize("dup", [False, True])
 @pytest.mark.parametrize("local", [False, True])
-def test_compiled_rollout_scoring_equals_numpy(local: bool) -> None:
+def test_compiled_rollout_scoring_equals_numpy(local: bool, dup: bool) -> None:
     """The compiled DWA scoring (costmaps with squared distances) and the numpy code (the
     same costmap without them) give identical costs, near and away from walls, in the static
     and in the laser-marked local costmap, and end points within 1e-12 m / rad (the kernel's
@@ -95,10 +96,13 @@ def test_compiled_rollout_scoring_equals_numpy(local: bool) -> None:
         if cells.shape[0] == 0:
             continue
         v0 = float(rng.uniform(0.1, 0.3))
-        vs = np.concatenate([np.repeat(np.linspace(v0, v0 + 0.1, 13), 20),
-                             np.zeros(20), [-0.1]])
-        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13),
-                             np.linspace(-0.8, 0.8, 20), [0.0]])
+        speeds = np.linspace(v0, v0 + 0.1, 13)
+        rot = np.linspace(-0.8, 0.8, 20)
+        if dup:
+            speeds = np.where(rng.random(13) < 0.6, v0, speeds)
+            rot = np.where(np.abs(rot) < 0.4, np.copysign(0.4, rot), rot)
+        vs = np.concatenate([np.repeat(speeds, 20), np.zeros(20), [-0.1]])
+        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13), rot, [0.0]])
         a = dwa._evaluate(pose, vs, ws, win, cells, remaining)
         b = dwa._evaluate(pose, vs, ws, plain, cells, remaining)
         assert np.array_equal(a.cost, b.cost)
@@ -128,11 +132,15 @@ def test_compiled_rollout_scoring_equals_numpy(local: bool) -> None:
     assert worst > 0.0  # the recurrence is a numerical change, not bit-identical
 
 
+@pytest.mark.parametrize("dup", [False, True])
 @pytest.mark.parametrize("local", [False, True])
-def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool) -> None:
+def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool, dup: bool) -> None:
     """Branch and bound over the forward candidates: the cheapest valid one (first on ties)
     and its cost are those of costing every candidate; every costed candidate has its full
-    cost; a pruned one (cost inf) costs more than the cheapest; the others are never pruned."""
+    cost; a pruned one (cost inf) costs more than the cheapest; the others are never pruned.
+    ``dup``: repeated candidates (some speeds equal, as a window with v_min = v_max makes
+    them; the rotations clamped to +-0.4 as min_in_place does), whose outcomes are derived
+    from the first copy's."""
     cm = _maze()
     world = box_map(5.0, 4.0, [(1.5, 0.0, 1.6, 2.6), (3.0, 1.4, 3.1, 4.0), (2.2, 1.0, 2.5, 1.3),
                                (0.9, 3.0, 1.0, 3.1)])
@@ -150,10 +158,13 @@ def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool) -> None:
         if cells.shape[0] == 0:
             continue
         v0 = float(rng.uniform(0.1, 0.3))
-        vs = np.concatenate([np.repeat(np.linspace(v0, v0 + 0.1, 13), 20),
-                             np.zeros(20), [-0.1]])
-        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13),
-                             np.linspace(-0.8, 0.8, 20), [0.0]])
+        speeds = np.linspace(v0, v0 + 0.1, 13)
+        rot = np.linspace(-0.8, 0.8, 20)
+        if dup:
+            speeds = np.where(rng.random(13) < 0.6, v0, speeds)
+            rot = np.where(np.abs(rot) < 0.4, np.copysign(0.4, rot), rot)
+        vs = np.concatenate([np.repeat(speeds, 20), np.zeros(20), [-0.1]])
+        ws = np.concatenate([np.tile(np.linspace(-0.8, 0.8, 20), 13), rot, [0.0]])
         nf = 260
         full = dwa._evaluate(pose, vs, ws, win, cells, remaining)
         pruned = dwa._evaluate(pose, vs, ws, win, cells, remaining, n_prunable=nf)
@@ -505,6 +516,18 @@ def test_sq_thresholds_split_the_distances() -> None:
             d = (np.sqrt(sq.astype(np.float32)) * np.float32(res)).astype(np.float64)
             assert np.array_equal(sq < s_band, d < band)
             assert np.array_equal(sq < s_uns, d <= band)
+    # bands exactly at a held distance and next to it (the search starts from an estimate)
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        res = float(rng.choice([0.025, 0.05, 0.0333, 0.1]))
+        k = int(rng.integers(0, 3000))
+        exact = float(np.float64(np.sqrt(np.float32(k)) * np.float32(res)))
+        for band in (exact, np.nextafter(exact, 0.0), np.nextafter(exact, 1.0)):
+            s_band, s_uns = kernels._sq_thresholds(res, float(band), float(band))
+            sq = np.arange(max(s_band, s_uns) + 10)
+            d = (np.sqrt(sq.astype(np.float32)) * np.float32(res)).astype(np.float64)
+            assert np.array_equal(sq < s_band, d < band)
+            assert np.array_equal(sq < s_uns, d <= band)
 
 
 def test_path_distances_along_equals_path_distances() -> None:
@@ -539,6 +562,78 @@ def test_path_distances_along_equals_path_distances() -> None:
         want = kernels.path_distances(qx, qy, cx, cy, bogus)
         assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
     assert n_long > 50
+
+
+def test_path_distances_packed_equals_path_distances() -> None:
+    """The packed brute force (int32 keys, the cells that cannot be nearest left out) gives
+    ``path_distances``' values (the last nearest cell on ties) for random paths and queries,
+    including paths with repeated and crossing cells, any ``remaining``, and the fall-backs
+    (coordinates spanning >= 32767 cells, more than 65535 path cells)."""
+    rng = np.random.default_rng(21)
+    for it in range(600):
+        npath = int(rng.integers(1, 200))
+        spread = int(rng.choice([3, 30, 300]))
+        px = rng.integers(-spread, spread, npath).astype(np.intp)
+        py = rng.integers(-spread, spread, npath).astype(np.intp)
+        if it % 2:  # a walk, as path_cells makes them
+            px = np.cumsum(rng.integers(-1, 2, npath)).astype(np.intp)
+            py = np.cumsum(rng.integers(-1, 2, npath)).astype(np.intp)
+        remaining = rng.random(npath) * 100.0
+        nq = int(rng.integers(1, 300))
+        qx = (rng.integers(-spread, spread, nq) + (px[0] if it % 3 == 0 else 0)).astype(np.intp)
+        qy = rng.integers(-spread, spread, nq).astype(np.intp)
+        want = kernels.path_distances(qx, qy, px, py, remaining)
+        got = kernels.path_distances_packed(qx, qy, px, py, remaining)
+        assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+    # fall-backs: a coordinate span too large for the keys, too many path cells
+    px = np.array([0, 40000], dtype=np.intp)
+    py = np.array([0, 5], dtype=np.intp)
+    q = np.array([39990, 3], dtype=np.intp)
+    want = kernels.path_distances(q, q, px, py, np.array([3.0, 0.0]))
+    got = kernels.path_distances_packed(q, q, px, py, np.array([3.0, 0.0]))
+    assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+    px = np.zeros(70000, dtype=np.intp)
+    py = np.zeros(70000, dtype=np.intp)
+    rem = np.arange(70000, dtype=np.float64)[::-1].copy()
+    got = kernels.path_distances_packed(q, q, px, py, rem)
+    want = kernels.path_distances(q, q, px, py, rem)
+    assert np.array_equal(want[0], got[0]) and np.array_equal(want[1], got[1])
+
+
+def test_cell_of_equals_floor_division() -> None:
+    """``_cell_of(a, 1 / res, res)`` is ``floor(a / res)`` exactly, also next to cell
+    boundaries (multiples of ``res`` and their neighbouring floats), for large ``a`` and
+    for NaN-free extremes."""
+    rng = np.random.default_rng(5)
+    for res in (0.025, 0.05, 0.1, 0.01, 0.3, 1.0 / 3.0, 0.0125):
+        inv = 1.0 / res
+        a = np.concatenate([
+            rng.uniform(-20.0, 20.0, 20000), rng.uniform(-1e5, 1e5, 2000) * res,
+            rng.integers(-2000, 2000, 4000) * res, rng.uniform(-1e9, 1e9, 200)])
+        b = np.concatenate([a, np.nextafter(a, np.inf), np.nextafter(a, -np.inf)])
+        for x in b:
+            assert kernels._cell_of(float(x), inv, res) == math.floor(x / res), (x, res)
+
+
+def test_heap_order_is_the_stable_sort() -> None:
+    """The DWA's heap of candidates (``_sift_down``) pops them in the order of numpy's
+    stable argsort of their A values (ties by index), as the scoring's order was."""
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        n = int(rng.integers(1, 300))
+        key = np.round(rng.random(n) * rng.choice([3, 30, 1000])) * 0.72
+        heap = np.arange(n, dtype=np.intp)
+        for i in range(n // 2 - 1, -1, -1):
+            kernels._sift_down(heap, n, i, key)
+        out = []
+        size = n
+        while size > 0:
+            out.append(int(heap[0]))
+            size -= 1
+            if size > 0:
+                heap[0] = heap[size]
+                kernels._sift_down(heap, size, 0, key)
+        assert out == np.argsort(key, kind="stable").tolist()
 
 
 def test_cost_at_equals_numpy() -> None:

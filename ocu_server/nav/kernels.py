@@ -535,6 +535,20 @@ def costs_at(data: U8Array, origin_x: float, origin_y: float, res: float, xs: F6
     return out
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_of(a: float, inv: float, res: float) -> int:  # pragma: no cover - compiled
+    """``math.floor(a / res)`` exactly, by a multiplication where that is safe: ``a * inv``
+    (``inv = 1 / res`` rounded) is within 4 ulp of ``a / res``, so where it is below 1e6 in
+    magnitude and more than 1e-6 from an integer both have the same floor; otherwise (and for
+    NaN) the division."""
+    q = a * inv
+    f = math.floor(q)
+    d = q - f
+    if d > 1e-6 and d < 1.0 - 1e-6 and abs(q) < 1e6:
+        return int(f)
+    return math.floor(a / res)
+
+
 @numba.njit(cache=True, nogil=True)
 def dwa_candidates(v_min: float, dv: float, nv: int, w_min: float, dw: float, nw: int,
                    forward: bool, min_in_place: float, escape_vel: float
@@ -581,6 +595,9 @@ def densify(s: F64Array, px: F64Array, py: F64Array, step: float
     qx = np.empty(m + 1, dtype=np.float64)
     qy = np.empty(m + 1, dtype=np.float64)
     j = 0
+    j_sl = -1  # the segment whose slopes are in sl_x, sl_y
+    sl_x = 0.0
+    sl_y = 0.0
     for i in range(m + 1):
         x = float(i) * step if i < m else end
         while j + 1 < n and s[j + 1] <= x:
@@ -589,20 +606,26 @@ def densify(s: F64Array, px: F64Array, py: F64Array, step: float
             qx[i] = px[j]
             qy[i] = py[j]
             continue
-        den = s[j + 1] - s[j]
-        for c in range(2):
-            v = px if c == 0 else py
-            slope = (v[j + 1] - v[j]) / den
-            r = slope * (x - s[j]) + v[j]
-            if np.isnan(r):
-                r = slope * (x - s[j + 1]) + v[j + 1]
-                if np.isnan(r) and v[j] == v[j + 1]:
-                    r = v[j]
-            if c == 0:
-                qx[i] = r
-            else:
-                qy[i] = r
+        if j != j_sl:  # (the same division for every point of a segment: once)
+            den = s[j + 1] - s[j]
+            sl_x = (px[j + 1] - px[j]) / den
+            sl_y = (py[j + 1] - py[j]) / den
+            j_sl = j
+        qx[i] = _interp_at(x, s[j], s[j + 1], px[j], px[j + 1], sl_x)
+        qy[i] = _interp_at(x, s[j], s[j + 1], py[j], py[j + 1], sl_y)
     return qx, qy
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _interp_at(x: float, s0: float, s1: float, v0: float, v1: float, slope: float
+               ) -> float:  # pragma: no cover - compiled
+    """numpy's ``interp`` on the segment (s0, v0) - (s1, v1) of slope ``slope``."""
+    r = slope * (x - s0) + v0
+    if np.isnan(r):
+        r = slope * (x - s1) + v1
+        if np.isnan(r) and v0 == v1:
+            r = v0
+    return r
 
 
 @numba.njit(cache=True, nogil=True)
@@ -615,9 +638,10 @@ def path_cells(px: F64Array, py: F64Array, origin_x: float, origin_y: float, res
     ix = np.empty(n, dtype=np.intp)
     iy = np.empty(n, dtype=np.intp)
     m = 0
+    inv = 1.0 / res
     for i in range(n):
-        cx = math.floor((px[i] - origin_x) / res)
-        cy = math.floor((py[i] - origin_y) / res)
+        cx = _cell_of(px[i] - origin_x, inv, res)
+        cy = _cell_of(py[i] - origin_y, inv, res)
         if not (0 <= cx < width and 0 <= cy < height):
             continue
         if m > 0 and cx == ix[m - 1] and cy == iy[m - 1]:
@@ -657,6 +681,31 @@ def _arc_point(straight: bool, v: float, vw: float, t: float, x0: float, y0: flo
     return x0 + vw * (s_th - sin0), y0 - vw * (c_th - cos0)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sift_down(heap: IntArray, size: int, i: int, key: F64Array) -> None:  # pragma: no cover
+    """Restore the min-heap ``heap[:size]`` of indices ordered by (``key[index]``, index)
+    below position ``i``."""
+    while True:
+        a = 2 * i + 1
+        if a >= size:
+            return
+        b = a + 1
+        if b < size:
+            ka = key[heap[a]]
+            kb = key[heap[b]]
+            if kb < ka or (kb == ka and heap[b] < heap[a]):
+                a = b
+        kc = key[heap[a]]
+        ki = key[heap[i]]
+        if kc < ki or (kc == ki and heap[a] < heap[i]):
+            t = heap[i]
+            heap[i] = heap[a]
+            heap[a] = t
+            i = a
+        else:
+            return
+
+
 @numba.njit(cache=True, nogil=True)
 def _sq_thresholds(res: float, band_dist: float, unsure_dist: float
                    ) -> tuple[int, int]:  # pragma: no cover - compiled
@@ -665,14 +714,31 @@ def _sq_thresholds(res: float, band_dist: float, unsure_dist: float
     distance is ``<= unsure_dist`` exactly ``s < S_unsure`` (the distance is non-decreasing
     in ``s``)."""
     r32 = np.float32(res)
-    s_band = 0
+    # from an estimate, down while the one below is not inside, then up while inside: the
+    # first one not inside, as counting up from 0 finds it (the test holds on a prefix)
+    s_band = _sq_start(band_dist, res)
+    while s_band > 0 and not np.float64(np.sqrt(np.float32(s_band - 1)) * r32) < band_dist:
+        s_band -= 1
     while np.float64(np.sqrt(np.float32(s_band)) * r32) < band_dist and s_band < 2**30:
         s_band += 1
-    s_unsure = 0
+    s_unsure = _sq_start(unsure_dist, res)
+    while s_unsure > 0 \
+            and not np.float64(np.sqrt(np.float32(s_unsure - 1)) * r32) <= unsure_dist:
+        s_unsure -= 1
     while np.float64(np.sqrt(np.float32(s_unsure)) * r32) <= unsure_dist \
             and s_unsure < 2**30:
         s_unsure += 1
     return s_band, s_unsure
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sq_start(d: float, res: float) -> int:  # pragma: no cover - compiled
+    """A start near the squared cell distance of ``d`` (m) for :func:`_sq_thresholds` (0 for
+    a distance that is not a moderate positive number)."""
+    c = d / res
+    if not (c > 0.0 and c < 3.0e4):
+        return 0
+    return max(int(c * c) - 3, 0)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -716,13 +782,24 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
 
     Branch and bound over the first ``n_prunable`` rollouts (the forward candidates, of
     which the planner only wants the cheapest valid one, first on ties, and its cost): their
-    end points and ``A`` come first (cheap), then they are costed in increasing ``A``; as the
-    cost is ``A`` plus a non-negative term (and rounding is monotone), a rollout whose ``A``
+    end points and ``A`` come first (cheap), then they are costed in increasing ``A`` (first
+    on ties: taken one at a time from a binary heap on (A, index)); as the cost is ``A`` plus
+    ``occdist_scale * occ`` and ``occ`` is at least point 0's cost (which counts for every
+    rollout), and rounding is monotone, a rollout whose ``A + occdist_scale * occ0``
     exceeds the lowest valid cost found so far cannot be the cheapest and is not costed (its
-    cost is ``inf``); likewise one whose ``A + occdist_scale * occ`` exceeds it part-way
-    (``occ`` only grows along the rollout) stops being costed there (``inf``: it is dearer,
-    or a collision). The cheapest valid rollout, its index and its cost are exactly those
-    of costing all of them. The other rollouts are always costed.
+    cost is ``inf``), nor is any after it (their ``A`` is no lower); likewise one whose ``A +
+    occdist_scale * occ`` exceeds it part-way (``occ`` only grows along the rollout) stops
+    being costed there (``inf``: it is dearer, or a collision). The cheapest valid rollout,
+    its index and its cost are exactly those of costing all of them (~7 of 260 forward
+    candidates are costed on the sim_maze route). The other rollouts are always costed (an
+    always-costed one with the same (v, w) as an earlier one, e.g. rotations clamped to
+    ``+-min_in_place``, gets that one's results).
+
+    Work shared exactly: one heading chain per (turn rate, step count) (bit for bit the same
+    recurrence), the path distances once per distinct end cell (:func:`path_distances_packed`),
+    each costed rollout's cells (divisions, floors, bounds, flat indices) and the outline
+    indices in loops LLVM vectorises, float32 floors through float64 (an inline round, not a
+    call to libm's ``floorf``; the float64 value of a float32 is exact).
 
     The window may be a part of larger arrays: window cell (ix, iy), ``0 <= ix < win_w``,
     ``0 <= iy < win_h``, is array cell ``[iy + off_y, ix + off_x]`` (``win_w = -1``: the
@@ -730,7 +807,8 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     map, :meth:`Costmap.window_source`), so this equals scoring on a copy of the window.
 
     One flat loop on purpose: a per-point helper function costs ~10x more (every call
-    increments and decrements the reference counts of the arrays it is passed).
+    increments and decrements the reference counts of the arrays it is passed). ``data``
+    and ``sq`` must have one shape of fewer than 2**31 cells (int32 flat indices).
     """
     h, w = data.shape
     if win_w >= 0:
@@ -744,22 +822,44 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
     for q in range(fine_x.size):
         reach = max(reach, abs(float(fine_x[q])), abs(float(fine_y[q])))
     margin = math.ceil(reach * math.sqrt(2.0)) + 2
+    # Flat views for the outline look-ups of poses well inside the window: one int32 index
+    # per outline point, computed in a loop LLVM vectorises, then the look-ups.
+    if data.shape[0] != sq.shape[0] or data.shape[1] != sq.shape[1] or data.size >= 2**31:
+        raise ValueError("data and sq must have one shape of fewer than 2**31 cells")
+    data_f = np.ascontiguousarray(data).reshape(data.size)
+    sq_f = np.ascontiguousarray(sq).reshape(sq.size)
+    stride = float(data.shape[1])
+    flat_off = off_y * data.shape[1] + off_x
+    nco = coarse_x.size
+    nfi = fine_x.size
+    idx = np.empty(max(nco, nfi), dtype=np.int32)
     nr = vs.size
     nl_c = lut_centre.size - 1
     nl_o = lut_outline.size - 1
     inv = 1.0 / res
     sin0 = math.sin(theta0)
     cos0 = math.cos(theta0)
+    npr = min(max(n_prunable, 0), nr)
     cost = np.empty(nr, dtype=np.float64)
     x_end = np.empty(nr, dtype=np.float64)
     y_end = np.empty(nr, dtype=np.float64)
     th_end = np.empty(nr, dtype=np.float64)
     n = np.empty(nr, dtype=np.intp)
+    first = np.empty(nr + 1, dtype=np.intp)
     last_ix = np.empty(nr, dtype=np.intp)
     last_iy = np.empty(nr, dtype=np.intp)
-    cd_r = np.empty(nr, dtype=np.float64)
-    sd_r = np.empty(nr, dtype=np.float64)
+    same_as = np.empty(nr, dtype=np.intp)
+    # Rollouts with the same turn rate (bit for bit) and step count have the same headings
+    # (the same step angle, the same recurrence): one stored chain for them all (the forward
+    # candidates of one turn rate at speeds of the same step count; ~80 chains for 260).
+    wbits = np.ascontiguousarray(ws).view(np.int64)
+    hbits = 4
+    while (1 << hbits) < 2 * nr:
+        hbits += 1
+    hmask = (1 << hbits) - 1
+    slot_r = np.full(1 << hbits, -1, dtype=np.intp)
     multi = False
+    total = 0
     for r in range(nr):
         a = abs(vs[r]) * sim_time / sim_granularity
         b = abs(ws[r]) / angular_sim_granularity
@@ -767,91 +867,256 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         n[r] = m if m > 1 else 1
         if n[r] > 1:
             multi = True
-    # End points first (the same recurrence as the costing below, so the same values).
+        hv = (np.uint64(wbits[r]) + np.uint64(n[r])) * np.uint64(0x9E3779B97F4A7C15)
+        slot = np.int64(hv >> np.uint64(64 - hbits))
+        while True:
+            q = slot_r[slot]
+            if q < 0:
+                slot_r[slot] = r
+                first[r] = total  # its stored points k = 1 .. n - 1
+                total += n[r] - 1
+                break
+            if wbits[q] == wbits[r] and n[q] == n[r]:
+                first[r] = first[q]
+                break
+            slot = (slot + 1) & hmask
+        # An always-costed rollout with the same (v, w) as an earlier one (the rotations in
+        # place clamped to +-min_in_place) has the same points, end and cost: not redone.
+        same_as[r] = r
+        if r >= npr:
+            for q in range(npr, r):
+                if same_as[q] == q and vs[q] == vs[r] and wbits[q] == wbits[r] \
+                        and math.copysign(1.0, vs[q]) == math.copysign(1.0, vs[r]):
+                    same_as[r] = q
+                    break
+    first[nr] = total
+    # A forward candidate with the same (v, w) as an earlier one (all speeds are one when
+    # the dynamic window has v_min = v_max, e.g. after turning in place) has the same points,
+    # end and A; it comes right after that one in the costing order, whose outcome then gives
+    # its own (see the costing loop), without costing it again.
+    vbits = np.ascontiguousarray(vs).view(np.int64)
+    slot_r[:] = -1
+    for r in range(npr):
+        hv = (np.uint64(vbits[r]) * np.uint64(0x632BE59BD9B4E019) + np.uint64(wbits[r])) \
+            * np.uint64(0x9E3779B97F4A7C15)
+        slot = np.int64(hv >> np.uint64(64 - hbits))
+        while True:
+            q = slot_r[slot]
+            if q < 0:
+                slot_r[slot] = r
+                break
+            if vbits[q] == vbits[r] and wbits[q] == wbits[r]:
+                same_as[r] = q
+                break
+            slot = (slot + 1) & hmask
+    # Headings (cos, sin) of every point by the recurrence, once per chain, kept for the
+    # costing; then the end points.
+    c_pt = np.empty(total, dtype=np.float64)
+    s_pt = np.empty(total, dtype=np.float64)
+    done = np.zeros(total + 1, dtype=np.bool_)  # per chain, at its first point's slot
     for r in range(nr):
+        q = same_as[r]
+        if q != r:
+            x_end[r] = x_end[q]
+            y_end[r] = y_end[q]
+            th_end[r] = th_end[q]
+            last_ix[r] = last_ix[q]
+            last_iy[r] = last_iy[q]
+            continue
         v = vs[r]
         wr = ws[r]
         step = sim_time / n[r]
         straight = abs(wr) < 1e-9
         vw = v / (1.0 if straight else wr)
-        dphi = wr * step
-        cd = math.cos(dphi)
-        sd = math.sin(dphi)
-        cd_r[r] = cd
-        sd_r[r] = sd
-        c_th = cos0
-        s_th = sin0
+        f0 = first[r] - 1
+        if n[r] > 1 and not done[first[r]]:
+            done[first[r]] = True
+            dphi = wr * step
+            cd = math.cos(dphi)
+            sd = math.sin(dphi)
+            c_th = cos0
+            s_th = sin0
+            for k in range(1, n[r]):
+                c_th, s_th = _rotate(c_th, s_th, cd, sd)
+                c_pt[f0 + k] = c_th
+                s_pt[f0 + k] = s_th
         x = x0
         y = y0
         th = theta0
-        for k in range(1, n[r]):
-            t = float(k) * step
-            th = theta0 + wr * t
-            c_th, s_th = _rotate(c_th, s_th, cd, sd)
         if n[r] > 1:
             t = float(n[r] - 1) * step
-            x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
+            th = theta0 + wr * t
+            x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_pt[f0 + n[r] - 1],
+                              s_pt[f0 + n[r] - 1])
         x_end[r] = x
         y_end[r] = y
         th_end[r] = th
-        last_ix[r] = math.floor((x - origin_x) / res)
-        last_iy[r] = math.floor((y - origin_y) / res)
-    pd, gd = path_distances_along(last_ix, last_iy, path_x, path_y, remaining)
+        last_ix[r] = _cell_of(x - origin_x, inv, res)
+        last_iy[r] = _cell_of(y - origin_y, inv, res)
+    # The path distances of each distinct end cell (~30 for 281 rollouts) once.
+    slot_r[:] = -1
+    ux = np.empty(nr, dtype=np.intp)
+    uy = np.empty(nr, dtype=np.intp)
+    uid = np.empty(nr, dtype=np.intp)
+    nu = 0
+    for r in range(nr):
+        ex = last_ix[r]
+        ey = last_iy[r]
+        hv = (np.uint64(ex) * np.uint64(0x632BE59BD9B4E019) + np.uint64(ey)) \
+            * np.uint64(0x9E3779B97F4A7C15)
+        slot = np.int64(hv >> np.uint64(64 - hbits))
+        while True:
+            u = slot_r[slot]
+            if u < 0:
+                slot_r[slot] = nu
+                ux[nu] = ex
+                uy[nu] = ey
+                uid[r] = nu
+                nu += 1
+                break
+            if ux[u] == ex and uy[u] == ey:
+                uid[r] = u
+                break
+            slot = (slot + 1) & hmask
+    pd, gd = path_distances_packed(ux[:nu], uy[:nu], path_x, path_y, remaining)
     base = np.empty(nr, dtype=np.float64)
     for r in range(nr):
-        base[r] = pdist_scale * pd[r] + gdist_scale * gd[r]
-    # Costing order: the always-costed rollouts, then the prunable ones by increasing A.
-    npr = min(max(n_prunable, 0), nr)
-    order = np.empty(nr + 1, dtype=np.intp)
+        base[r] = pdist_scale * pd[uid[r]] + gdist_scale * gd[uid[r]]
+    # Costing order: point 0, the always-costed rollouts, then the prunable ones by
+    # increasing A, first on ties (a stable sort's order), taken one at a time from a binary
+    # heap on (A, index): once one of them cannot be the cheapest, none of the rest can
+    # (their A is no lower, the bound no higher), so most of them are never ordered.
+    n_fixed = nr + 1 - npr
+    order = np.empty(n_fixed, dtype=np.intp)
     order[0] = -1  # the shared point k = 0 (the current pose) first
     for i in range(nr - npr):
         order[1 + i] = npr + i
-    if npr > 0:
-        srt = np.argsort(base[:npr], kind="mergesort")
-        for i in range(npr):
-            order[1 + nr - npr + i] = srt[i]
+    heap = np.empty(npr, dtype=np.intp)
+    has_nan = False
+    for i in range(npr):
+        heap[i] = i
+        if base[i] != base[i]:
+            has_nan = True
+    if has_nan:  # (no order for a heap: numpy's stable sort, taken in turn)
+        heap[:] = np.argsort(base[:npr], kind="mergesort")[::-1]
+    else:
+        for i in range(npr // 2 - 1, -1, -1):
+            _sift_down(heap, npr, i, base)
+    hsize = npr
     bound = np.inf
     h0 = False
     o0 = 0.0
-    for oi in range(nr + 1):
-        r = order[oi]
-        if r < 0:
-            v = 0.0
-            wr = 0.0
-            k_lo, k_hi = 0, 1
-            step = 0.0
-            cd = 1.0
-            sd = 0.0
+    outcome = np.zeros(nr, dtype=np.int8)  # costed: 1 valid, 2 collided, 3 cut
+    orr_hit = np.empty(nr, dtype=np.float64)
+    # Per rollout, its points' cells first (a loop LLVM vectorises: divisions, floors,
+    # bounds, flat indices, the outline's float32 inputs), then the look-ups and the logic.
+    kbuf = 1
+    for r in range(nr):
+        kbuf = max(kbuf, n[r])
+    xb = np.empty(kbuf, dtype=np.float64)
+    yb = np.empty(kbuf, dtype=np.float64)
+    cb = np.empty(kbuf, dtype=np.float64)
+    sb = np.empty(kbuf, dtype=np.float64)
+    fidx = np.empty(kbuf, dtype=np.int32)
+    inner_b = np.empty(kbuf, dtype=np.bool_)
+    gxb = np.empty(kbuf, dtype=np.float32)
+    gyb = np.empty(kbuf, dtype=np.float32)
+    csb = np.empty(kbuf, dtype=np.float32)
+    snb = np.empty(kbuf, dtype=np.float32)
+    wf = float(w)
+    hf = float(h)
+    mf = float(margin)
+    off_xf = float(off_x)
+    off_yf = float(off_y)
+    oi = 0
+    while True:
+        if oi < n_fixed:
+            r = order[oi]
+            oi += 1
+        elif hsize > 0:
+            hsize -= 1
+            if has_nan:
+                r = heap[hsize]
+            else:
+                r = heap[0]
+                if hsize > 0:
+                    heap[0] = heap[hsize]
+                    _sift_down(heap, hsize, 0, base)
         else:
-            if r < npr and base[r] > bound:
-                cost[r] = np.inf  # cannot be the cheapest valid one
+            break
+        if r < 0:
+            m = 1  # the shared point k = 0 (the current pose)
+            xb[0] = x0
+            yb[0] = y0
+            cb[0] = cos0
+            sb[0] = sin0
+        else:
+            q = same_as[r]
+            if q != r and r >= npr:  # costed before (an always-costed one comes in order)
+                cost[r] = cost[q]
                 continue
+            # its cost is at least A + occdist_scale * (point 0's cost), as point 0's cost
+            # counts for every rollout: if that exceeds the bound it cannot be the cheapest
+            if r < npr and base[r] + occdist_scale * o0 > bound:
+                cost[r] = np.inf
+                for i in range(hsize):  # the rest: no lower A
+                    cost[heap[i]] = np.inf
+                break
+            if q != r and outcome[q] > 0:
+                # a forward duplicate of q, costed before it (same A, lower index) with a
+                # bound no lower: costing it would follow q's points with this bound. Valid
+                # q of cost C: C if C <= bound (never cut), else cut (inf). Collided q:
+                # cut before the collision (inf) if the running maximum then, with this
+                # bound, exceeds it, else the same collision (-1). Cut q: cut too (inf).
+                if outcome[q] == 1:
+                    cost[r] = cost[q] if cost[q] <= bound else np.inf
+                elif outcome[q] == 2:
+                    cost[r] = np.inf if base[r] + occdist_scale * orr_hit[q] > bound else -1.0
+                else:
+                    cost[r] = np.inf
+                continue
+            m = n[r] - 1  # the points k = 1 .. n - 1
             v = vs[r]
             wr = ws[r]
-            k_lo, k_hi = 1, n[r]
             step = sim_time / n[r]
-            cd = cd_r[r]
-            sd = sd_r[r]
-        straight = abs(wr) < 1e-9
-        vw = v / (1.0 if straight else wr)
-        c_th = cos0
-        s_th = sin0
+            f0 = first[r]
+            if abs(wr) < 1e-9:  # a straight line
+                for j in range(m):
+                    vt = v * (float(j + 1) * step)
+                    xb[j] = x0 + vt * cos0
+                    yb[j] = y0 + vt * sin0
+                    cb[j] = c_pt[f0 + j]
+                    sb[j] = s_pt[f0 + j]
+            else:
+                vw = v / wr
+                for j in range(m):
+                    c_th = c_pt[f0 + j]
+                    s_th = s_pt[f0 + j]
+                    xb[j] = x0 + vw * (s_th - sin0)
+                    yb[j] = y0 - vw * (c_th - cos0)
+                    cb[j] = c_th
+                    sb[j] = s_th
+        for j in range(m):
+            ixf = np.floor((xb[j] - origin_x) / res)
+            iyf = np.floor((yb[j] - origin_y) / res)
+            ins = (ixf >= 0.0) & (ixf < wf) & (iyf >= 0.0) & (iyf < hf)
+            fl = np.int32((iyf + off_yf) * stride + (ixf + off_xf))
+            fidx[j] = fl if ins else np.int32(-1)
+            inner_b[j] = (ixf >= mf) & (ixf < wf - mf) & (iyf >= mf) & (iyf < hf - mf)
+            gxb[j] = np.float32((xb[j] - origin_x) * inv)
+            gyb[j] = np.float32((yb[j] - origin_y) * inv)
+            csb[j] = np.float32(cb[j])
+            snb[j] = np.float32(sb[j])
         hr = h0
         orr = o0
         cut = False
-        x = x0
-        y = y0
-        for k in range(k_lo, k_hi):
+        for j in range(m):
             if hr and r >= 0:
                 break
-            t = float(k) * step
-            c_th, s_th = _rotate(c_th, s_th, cd, sd)
-            x, y = _arc_point(straight, v, vw, t, x0, y0, cos0, sin0, c_th, s_th)
-            ix = math.floor((x - origin_x) / res)
-            iy = math.floor((y - origin_y) / res)
-            if 0 <= ix < w and 0 <= iy < h:
-                c = int(data[iy + off_y, ix + off_x])
-                s = int(sq[iy + off_y, ix + off_x])
+            fi = fidx[j]
+            if fi >= 0:
+                c = int(data_f[fi])
+                s = int(sq_f[fi])
             else:
                 c = 255
                 s = 0
@@ -861,44 +1126,63 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
             if lc > o:
                 o = lc
             if not hp and s < s_band:  # dist < band_dist
-                gx = np.float32((x - origin_x) * inv)
-                gy = np.float32((y - origin_y) * inv)
-                cs = np.float32(c_th)
-                sn = np.float32(s_th)
+                gx = gxb[j]
+                gy = gyb[j]
+                cs = csb[j]
+                sn = snb[j]
                 smin = 2**31 - 1
-                # far enough inside the window, every outline cell is in it: no bounds tests
-                inner = margin <= ix < w - margin and margin <= iy < h - margin
-                for q in range(coarse_x.size):
-                    jx = math.floor(gx + (cs * coarse_x[q] - sn * coarse_y[q]))
-                    jy = math.floor(gy + (sn * coarse_x[q] + cs * coarse_y[q]))
-                    if inner:
-                        sqq = int(sq[jy + off_y, jx + off_x])
-                    else:
+                # far enough inside the window, every outline cell is in it: no bounds
+                # tests, flat indices
+                inner = inner_b[j]
+                if inner:
+                    for q in range(nco):
+                        fx = gx + (cs * coarse_x[q] - sn * coarse_y[q])
+                        fy = gy + (sn * coarse_x[q] + cs * coarse_y[q])
+                        idx[q] = np.int32(np.floor(np.float64(fy)) * stride
+                                          + np.floor(np.float64(fx)))
+                    for q in range(nco):
+                        sqq = int(sq_f[flat_off + idx[q]])
+                        if sqq < smin:
+                            smin = sqq
+                else:
+                    for q in range(nco):
+                        jx = math.floor(np.float64(gx + (cs * coarse_x[q] - sn * coarse_y[q])))
+                        jy = math.floor(np.float64(gy + (sn * coarse_x[q] + cs * coarse_y[q])))
                         sqq = int(sq[jy + off_y, jx + off_x]) \
                             if 0 <= jx < w and 0 <= jy < h else 0
-                    if sqq < smin:
-                        smin = sqq
-                        if smin == 0:  # nothing is lower
-                            break
+                        if sqq < smin:
+                            smin = sqq
+                            if smin == 0:  # nothing is lower
+                                break
                 lo = float(lut_outline[min(smin, nl_o)])
                 if lo > o:
                     o = lo
                 if smin < s_unsure:  # the smallest outline distance <= unsure_dist
                     fmax = 0
-                    for q in range(fine_x.size):
-                        jx = math.floor(gx + (cs * fine_x[q] - sn * fine_y[q]))
-                        jy = math.floor(gy + (sn * fine_x[q] + cs * fine_y[q]))
-                        if inner:
-                            cq = int(data[jy + off_y, jx + off_x])
-                        else:
+                    if inner:
+                        for q in range(nfi):
+                            fx = gx + (cs * fine_x[q] - sn * fine_y[q])
+                            fy = gy + (sn * fine_x[q] + cs * fine_y[q])
+                            idx[q] = np.int32(np.floor(np.float64(fy)) * stride
+                                              + np.floor(np.float64(fx)))
+                        for q in range(nfi):
+                            cq = int(data_f[flat_off + idx[q]])
+                            if cq > fmax:
+                                fmax = cq
+                        if fmax >= 254:  # lethal or unknown under the outline: a collision
+                            hp = True
+                    else:
+                        for q in range(nfi):
+                            jx = math.floor(np.float64(gx + (cs * fine_x[q] - sn * fine_y[q])))
+                            jy = math.floor(np.float64(gy + (sn * fine_x[q] + cs * fine_y[q])))
                             cq = int(data[jy + off_y, jx + off_x]) \
                                 if 0 <= jx < w and 0 <= jy < h else 255
-                        if cq > fmax:
-                            fmax = cq
-                        if cq >= 254:  # lethal or unknown under the outline: a collision
-                            hp = True
-                            if r >= 0:  # (point 0's cost counts for every row: finish it)
-                                break
+                            if cq > fmax:
+                                fmax = cq
+                            if cq >= 254:  # lethal or unknown under the outline: a collision
+                                hp = True
+                                if r >= 0:  # (point 0's cost counts for every row: finish it)
+                                    break
                     if fmax > o:
                         o = float(fmax)
             if r < 0:
@@ -914,10 +1198,14 @@ def score_rollouts(vs: F64Array, ws: F64Array, sim_time: float, sim_granularity:
         if r >= 0:
             if cut:
                 cost[r] = np.inf
+                outcome[r] = 3
             elif hr:
                 cost[r] = -1.0
+                outcome[r] = 2
+                orr_hit[r] = orr  # the running maximum when it collided
             else:
                 cost[r] = base[r] + occdist_scale * orr
+                outcome[r] = 1
                 if r < npr and cost[r] < bound:
                     bound = cost[r]
     return cost, x_end, y_end, th_end, n
@@ -993,6 +1281,68 @@ def path_distances_along(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
                 j += 1
         pd[i] = float(best)
         gd[i] = float(best) + remaining[bj]
+    return pd, gd
+
+
+@numba.njit(cache=True, nogil=True)
+def path_distances_packed(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
+                          remaining: F64Array) -> tuple[F64Array, F64Array]:  # pragma: no cover
+    """:func:`path_distances` (the same values), brute force over every path cell with one
+    int32 key per (query, cell): ``m * 65536 + (65535 - j)`` for the 4-connected distance
+    ``m`` to cell ``j``, whose minimum is the nearest cell, the last one on ties; a min
+    reduction over contiguous int32 arrays, which LLVM vectorises (8 lanes with AVX2), so
+    all of a DWA call's ~280 end points cost a few us. Falls back to :func:`path_distances`
+    when a key could overflow (more than 65535 cells, or coordinates spanning 32767 cells
+    or more)."""
+    npath = px.size
+    nq = qx.size
+    if npath == 0 or npath > 65535 or nq == 0:
+        return path_distances(qx, qy, px, py, remaining)
+    lo_x = min(qx.min(), px.min())
+    hi_x = max(qx.max(), px.max())
+    lo_y = min(qy.min(), py.min())
+    hi_y = max(qy.max(), py.max())
+    if (hi_x - lo_x) + (hi_y - lo_y) >= 32767:
+        return path_distances(qx, qy, px, py, remaining)
+    # Path cells that cannot be nearest to any query are left out (as path_distances does:
+    # farther from the queries' bounding box than some cell is from all its corners, so
+    # strictly farther than the nearest). Coordinates relative to the lower corner: 0 ..
+    # 32766, so no int32 term overflows.
+    qx0 = qx.min()
+    qx1 = qx.max()
+    qy0 = qy.min()
+    qy1 = qy.max()
+    far_min = np.int64(2**62)
+    for j in range(npath):
+        f = max(abs(px[j] - qx0), abs(px[j] - qx1)) + max(abs(py[j] - qy0), abs(py[j] - qy1))
+        if f < far_min:
+            far_min = f
+    kx = np.empty(npath, dtype=np.int32)
+    ky = np.empty(npath, dtype=np.int32)
+    kj = np.empty(npath, dtype=np.int32)
+    nk = 0
+    for j in range(npath):
+        near = max(max(qx0 - px[j], px[j] - qx1), 0) + max(max(qy0 - py[j], py[j] - qy1), 0)
+        if near <= far_min:
+            kx[nk] = np.int32(px[j] - lo_x)
+            ky[nk] = np.int32(py[j] - lo_y)
+            kj[nk] = np.int32(65535 - j)
+            nk += 1
+    pd = np.empty(nq, dtype=np.float64)
+    gd = np.empty(nq, dtype=np.float64)
+    big = np.int32(65536)
+    for i in range(nq):
+        x = np.int32(qx[i] - lo_x)
+        y = np.int32(qy[i] - lo_y)
+        best = np.int32(2**31 - 1)
+        for j in range(nk):
+            m = np.int32(np.abs(np.int32(x - kx[j])) + np.abs(np.int32(y - ky[j])))
+            k = np.int32(m * big + kj[j])
+            best = min(best, k)
+        m_best = best >> 16
+        bj = 65535 - (best & 0xFFFF)
+        pd[i] = float(m_best)
+        gd[i] = float(m_best) + remaining[bj]
     return pd, gd
 
 
@@ -1175,7 +1525,7 @@ def dwa_plan(path: F64Array, x0: float, y0: float, theta0: float, v: float, w: f
         ly = y_end[r] + hl * math.sin(th_end[r])
         lix[j] = math.floor((lx - origin_x) / res)
         liy[j] = math.floor((ly - origin_y) / res)
-    ahead = path_distances_along(lix, liy, path_x, path_y, remaining)[1]
+    ahead = path_distances_packed(lix, liy, path_x, path_y, remaining)[1]
     best_cost = cost[best] if best >= 0 else -1.0
     j0 = -1
     for j in range(nw):
@@ -1232,6 +1582,7 @@ def warm_up() -> float:
     rollout_trajectory(0.1, 0.1, 2, 3, 1.0, 0.0, 0.0, 0.0)
     path_distances(i1, i1, i1, i1, z64)
     path_distances_along(i1, i1, i1, i1, z64)
+    path_distances_packed(i1, i1, i1, i1, z64)
     b2 = np.zeros((2, 2), dtype=np.bool_)
     b2 = roll_window(b2, 1, 0)
     roll_into(b2, b2.copy(), 1, 0)
