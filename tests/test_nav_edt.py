@@ -1,6 +1,6 @@
 """The local costmap's distance transform (``ocu_server.nav.edt_kernels``) gives the values of
-the transform it replaced (``kernels.squared_edt`` / ``kernels.inflate_window_known``, which
-``test_nav_kernels`` checks against scipy) exactly."""
+the plain Felzenszwalb transform (``kernels.squared_edt``, which ``test_nav_kernels`` checks
+against scipy) and of scipy exactly; its inflation those of the numpy ``inflate_sq``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from nav_testlib import box_map
 from scipy import ndimage
 
 from ocu_server.nav import edt_kernels, kernels
-from ocu_server.nav.costmap import SQ_FAR, StaticCostmap, _cost_table
+from ocu_server.nav.costmap import SQ_FAR, StaticCostmap, _cost_table, inflate_sq
 
 
 def _scipy_sq(mask: np.ndarray) -> np.ndarray:
@@ -89,7 +89,7 @@ def test_squared_edt_on_long_rows_takes_the_int64_path() -> None:
             (flat.size - 1) ** 2, int(SQ_FAR))
 
 
-def test_inflate_window_known_equals_the_previous_one() -> None:
+def test_inflate_window_known_equals_inflate_sq() -> None:
     rng = np.random.default_rng(3)
     lut = _cost_table(0.025, 0.21, 0.55, 10.0)
     n_exposed = n_hidden = 0
@@ -107,7 +107,7 @@ def test_inflate_window_known_equals_the_previous_one() -> None:
             exposed = bool(kernels._any_exposed(unknown, lethal))
             n_exposed += exposed
             n_hidden += not exposed
-        want = kernels.inflate_window_known(lethal, unknown, lut, 0.025, any_l, any_u)
+        want = inflate_sq(lethal, 0.025, 0.21, 0.55, 10.0, unknown)
         got = edt_kernels.inflate_window_known(lethal, unknown, lut, 0.025, any_l, any_u)
         for a, b in zip(want, got, strict=True):
             assert a.dtype == b.dtype

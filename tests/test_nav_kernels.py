@@ -11,7 +11,7 @@ from nav_testlib import LASER_ANGLES, MOUNT, box_map, raycast
 from scipy import ndimage
 
 from ocu_server.geometry import Pose2D
-from ocu_server.nav import kernels
+from ocu_server.nav import edt_kernels, kernels
 from ocu_server.nav.costmap import (
     SQ_FAR,
     Costmap,
@@ -43,25 +43,6 @@ def test_squared_edt_equals_scipy_on_random_masks() -> None:
 
 def test_squared_edt_without_obstacles_is_far() -> None:
     assert (kernels.squared_edt(np.zeros((3, 4), dtype=np.bool_)) == SQ_FAR).all()
-
-
-def test_inflate_window_equals_inflate_sq() -> None:
-    rng = np.random.default_rng(3)
-    lut = _cost_table(0.025, 0.21, 0.55, 10.0)
-    for it in range(200):
-        h, w = (int(x) for x in rng.integers(2, 60, 2))
-        lethal = rng.random((h, w)) < rng.choice([0.0, 0.01, 0.05, 0.3])
-        unknown = (rng.random((h, w)) < rng.choice([0.0, 0.01, 0.2, 0.9])) & ~lethal
-        if it % 4 == 0 and w > 4:  # unknown space only behind a wall (not exposed)
-            unknown[:] = False
-            unknown[:, :3] = True
-            lethal[:, 3] = True
-            unknown &= ~lethal
-        want = inflate_sq(lethal, 0.025, 0.21, 0.55, 10.0, unknown)
-        got = kernels.inflate_window(lethal, unknown, lut, 0.025)
-        for a, b in zip(want, got, strict=True):
-            assert a.dtype == b.dtype
-            assert np.array_equal(a, b)
 
 
 def _maze() -> StaticCostmap:
@@ -190,7 +171,7 @@ def test_pruned_scoring_keeps_the_cheapest_valid_rollout(local: bool, dup: bool)
 
 def test_warm_up_compiles_every_kernel() -> None:
     assert kernels.warm_up() >= 0.0
-    for f in (kernels.squared_edt, kernels.inflate_window, kernels.score_rollouts,
+    for f in (kernels.squared_edt, kernels.score_rollouts,
               kernels.rollout_trajectory, kernels.path_distances):
         assert f.signatures
 
@@ -473,8 +454,8 @@ def test_local_path_span_equals_numpy() -> None:
 
 def test_roll_compose_and_copy_kernels_equal_the_array_versions() -> None:
     """``roll_into`` equals ``roll_window``, ``compose_into`` equals ``compose_window`` (and
-    reports whether any cell is lethal / unknown), ``inflate_window_known`` equals
-    ``inflate_window``, ``copy_if_changed`` detects every single-cell change (any size)."""
+    reports whether any cell is lethal / unknown), ``inflate_window_known`` on its flags equals
+    ``inflate_sq``, ``copy_if_changed`` detects every single-cell change (any size)."""
     rng = np.random.default_rng(9)
     lut = _cost_table(0.025, 0.21, 0.55, 10.0)
     for it in range(300):
@@ -496,8 +477,8 @@ def test_roll_compose_and_copy_kernels_equal_the_array_versions() -> None:
         any_l, any_u = kernels.compose_into(ob, sl, su, ox, oy, use, le, un)
         assert np.array_equal(le, want_l) and np.array_equal(un, want_u)
         assert (any_l, any_u) == (bool(want_l.any()), bool(want_u.any()))
-        got = kernels.inflate_window_known(le, un, lut, 0.025, any_l, any_u)
-        for x, y in zip(got, kernels.inflate_window(le, un, lut, 0.025), strict=True):
+        got = edt_kernels.inflate_window_known(le, un, lut, 0.025, any_l, any_u)
+        for x, y in zip(got, inflate_sq(le, 0.025, 0.21, 0.55, 10.0, un), strict=True):
             assert x.dtype == y.dtype and np.array_equal(x, y)
         a = rng.random((h, w)) < 0.5
         b = a.copy()

@@ -213,11 +213,12 @@ def _any_set(mask: BoolArray) -> bool:  # pragma: no cover - compiled
 def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: float,
                          any_lethal: bool, any_unknown: bool
                          ) -> tuple[U8Array, F32Array, I32Array]:  # pragma: no cover
-    """:func:`ocu_server.nav.kernels.inflate_window_known` (the same values) with this
-    module's :func:`squared_edt`: costs by the table ``lut`` over squared cell distances,
-    float32 distances ``sqrt(float32(sq)) * float32(res)``, unknown cells (not within the
-    inscribed radius) 255, distances to lethal *or* unknown cells (0 on unknown cells that
-    only border lethal or unknown ones), given whether any cell is lethal / unknown."""
+    """``costmap.inflate_sq(lethal, ..., unknown)`` (the same values; tested against it) in
+    compiled passes with this module's :func:`squared_edt`, given whether any cell is lethal /
+    unknown: costs by the table ``lut`` over squared cell distances, float32 distances
+    ``sqrt(float32(sq)) * float32(res)``, unknown cells (not within the inscribed radius) 255,
+    distances to lethal *or* unknown cells (0 on unknown cells that only border lethal or
+    unknown ones)."""
     h, w = lethal.shape
     far = np.int32(2**31 - 1)
     r32 = np.float32(res)

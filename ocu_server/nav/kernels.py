@@ -164,81 +164,6 @@ def _any_exposed(unknown: BoolArray, lethal: BoolArray) -> bool:  # pragma: no c
 
 
 @numba.njit(cache=True, nogil=True)
-def _any_set(mask: BoolArray) -> bool:  # pragma: no cover - compiled
-    """Whether any cell of the (C-contiguous) mask is set."""
-    flat = mask.reshape(-1)
-    for i in range(flat.size):  # noqa: SIM110 - a plain loop compiles to a tight scan
-        if flat[i]:
-            return True
-    return False
-
-
-@numba.njit(cache=True, nogil=True)
-def inflate_window(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: float
-                   ) -> tuple[U8Array, F32Array, I32Array]:  # pragma: no cover - compiled
-    """``costmap.inflate_sq(lethal, ..., unknown)`` in one pass (the same values): costs by
-    the table ``lut`` over squared cell distances, float32 distances ``sqrt(float32(sq)) *
-    float32(res)``, unknown cells (not within the inscribed radius) 255, distances to lethal
-    *or* unknown cells (0 on unknown cells that only border lethal or unknown ones: nothing
-    free is nearer to them than to the obstacles, and no second transform is needed)."""
-    return inflate_window_known(lethal, unknown, lut, res, _any_set(lethal), _any_set(unknown))
-
-
-@numba.njit(cache=True, nogil=True)
-def inflate_window_known(lethal: BoolArray, unknown: BoolArray, lut: U8Array, res: float,
-                         any_lethal: bool, any_unknown: bool
-                         ) -> tuple[U8Array, F32Array, I32Array]:  # pragma: no cover
-    """:func:`inflate_window` given whether any cell is lethal / unknown (as
-    :func:`compose_into` reports): a branch-free pass for every cell's cost and distance,
-    then the unknown cells' corrections."""
-    h, w = lethal.shape
-    far = np.int32(2**31 - 1)
-    r32 = np.float32(res)
-    nl = lut.size - 1
-    exposed = any_unknown and _any_exposed(unknown, lethal)
-    cost = np.empty((h, w), dtype=np.uint8)
-    dist = np.empty((h, w), dtype=np.float32)
-    un = unknown.view(np.uint8)
-    if any_lethal:
-        sq = squared_edt(lethal)
-        zero = np.float32(0.0)
-        hide = any_unknown and not exposed  # hidden unknown cells: distance 0
-        for i in range(h):  # one branch-free pass (selects) on 0-based row views
-            srow = sq[i]
-            crow = cost[i]
-            drow = dist[i]
-            urow = un[i]
-            for j in range(w):
-                s = srow[j]
-                c = lut[min(s, nl)]
-                d = np.sqrt(np.float32(s)) * r32
-                uj = urow[j] != 0
-                crow[j] = np.uint8(255) if uj and c < 253 else c
-                if hide:
-                    drow[j] = zero if uj else d
-                    srow[j] = 0 if uj else s
-                else:
-                    drow[j] = d
-    else:
-        sq = np.full((h, w), far, dtype=np.int32)
-        for i in range(h):
-            for j in range(w):
-                if un[i, j]:
-                    cost[i, j] = 255
-                    dist[i, j] = 0.0
-                    sq[i, j] = 0
-                else:
-                    cost[i, j] = 0
-                    dist[i, j] = np.inf
-    if exposed:
-        sq = squared_edt(lethal | unknown)
-        for i in range(h):
-            for j in range(w):
-                dist[i, j] = np.sqrt(np.float32(sq[i, j])) * r32
-    return cost, dist, sq
-
-
-@numba.njit(cache=True, nogil=True)
 def roll_window(obstacles: BoolArray, dx: int, dy: int) -> BoolArray:  # pragma: no cover
     """The obstacle layer moved with its window by (dx, dy) cells (cells that come into view
     are unmarked); a new array."""
@@ -1564,8 +1489,6 @@ def warm_up() -> float:
     """Compile (or load from the cache) every kernel; returns the seconds it took."""
     t0 = time.perf_counter()
     squared_edt(np.zeros((2, 2), dtype=np.bool_))
-    inflate_window(np.eye(2, dtype=np.bool_), ~np.eye(2, dtype=np.bool_),
-                   np.zeros(2, dtype=np.uint8), 1.0)
     z64, z32 = np.zeros(1), np.zeros(1, dtype=np.float32)
     i1 = np.ones(1, dtype=np.intp)
     lut = np.zeros(2, dtype=np.uint8)
@@ -1587,8 +1510,6 @@ def warm_up() -> float:
     b2 = roll_window(b2, 1, 0)
     roll_into(b2, b2.copy(), 1, 0)
     compose_into(b2, b2, b2, 0, 0, True, b2.copy(), b2.copy())
-    inflate_window_known(np.eye(2, dtype=np.bool_), ~np.eye(2, dtype=np.bool_),
-                         np.zeros(2, dtype=np.uint8), 1.0, True, True)
     oyi, oxi, fx, fy = marked_in_laser_frame(b2, 1.0, 0.0, 0.0, 1.0, 0.0)
     clear_and_mark(b2, oyi, oxi, fx, fy, np.ones(2), np.zeros(2), 1.0, 1.0, 1.0, 0.0, 0.0,
                    0.0, 0.0, 0.0)
