@@ -29,40 +29,8 @@ F32Array = npt.NDArray[np.float32]
 F64Array = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
-_BIG = np.int32(1 << 20)
+_BIG = kernels._BIG
 _LIMIT = np.int64(2**31 - 1)
-
-
-@numba.njit(cache=True, nogil=True)
-def column_distances(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
-    """1-D distance (cells, int32) from each cell to the nearest ``True`` cell of ``mask`` in
-    its column (``2**20`` if the column has none): a pass up and a pass down, branch-free on
-    0-based row views (which LLVM vectorises)."""
-    h, w = mask.shape
-    big = _BIG
-    g = np.empty((h, w), dtype=np.int32)
-    m8 = mask.view(np.uint8)
-    if h == 0:
-        return g
-    grow = g[0]
-    mrow = m8[0]
-    for j in range(w):
-        grow[j] = 0 if mrow[j] else big
-    for i in range(1, h):
-        prev = g[i - 1]
-        grow = g[i]
-        mrow = m8[i]
-        for j in range(w):
-            u = prev[j] + 1
-            u = u if u < big else big
-            grow[j] = 0 if mrow[j] else u
-    for i in range(h - 2, -1, -1):
-        nxt = g[i + 1]
-        grow = g[i]
-        for j in range(w):
-            u = nxt[j] + 1
-            grow[j] = u if u < grow[j] else grow[j]
-    return g
 
 
 @numba.njit(cache=True, nogil=True)
@@ -84,7 +52,7 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
     h, w = mask.shape
     big = _BIG
     limit = _LIMIT
-    g = column_distances(mask)
+    g = kernels.column_distances(mask)
     out = np.empty((h, w), dtype=np.int32)
     if w == 0:
         return out

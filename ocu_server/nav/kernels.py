@@ -33,27 +33,20 @@ F32Array = npt.NDArray[np.float32]
 U8Array = npt.NDArray[np.uint8]
 IntArray = npt.NDArray[np.intp]
 
-_BIG = np.int32(1 << 20)
+_BIG = np.int32(1 << 20)  # column_distances of a column without obstacles
 
 
 @numba.njit(cache=True, nogil=True)
-def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
-    """Exact squared Euclidean distance (cells^2, int32) from each cell to the nearest ``True``
-    cell of ``mask`` (2-D); ``2**31 - 1`` everywhere if there is none.
-
-    Felzenszwalb & Huttenlocher's separable lower-envelope algorithm (Theory of Computing 8,
-    2012): a 1-D distance along every column, then the lower envelope of parabolas along every
-    row, in integers (the parabola intersections in float64 are exact enough: on a tie both
-    parabolas give the same integer). Hand-written because scipy's feature transform (the
-    previous implementation, same values) costs ~0.8 ms on a 160 x 160 window and dominated
-    the local costmap update.
-    """
+def column_distances(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
+    """1-D distance (cells, int32) from each cell to the nearest ``True`` cell of ``mask`` in
+    its column (``2**20`` if the column has none): a pass up and a pass down, branch-free on
+    0-based row views (which LLVM vectorises)."""
     h, w = mask.shape
     big = _BIG
     g = np.empty((h, w), dtype=np.int32)
     m8 = mask.view(np.uint8)
-    # 1-D distances along the columns, row by row (contiguous; branch-free on 0-based row
-    # views, which LLVM vectorises: see roll_into)
+    if h == 0:
+        return g
     grow = g[0]
     mrow = m8[0]
     for j in range(w):
@@ -72,6 +65,24 @@ def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
         for j in range(w):
             u = nxt[j] + 1
             grow[j] = u if u < grow[j] else grow[j]
+    return g
+
+
+@numba.njit(cache=True, nogil=True)
+def squared_edt(mask: BoolArray) -> I32Array:  # pragma: no cover - compiled
+    """Exact squared Euclidean distance (cells^2, int32) from each cell to the nearest ``True``
+    cell of ``mask`` (2-D); ``2**31 - 1`` everywhere if there is none.
+
+    Felzenszwalb & Huttenlocher's separable lower-envelope algorithm (Theory of Computing 8,
+    2012): a 1-D distance along every column, then the lower envelope of parabolas along every
+    row, in integers (the parabola intersections in float64 are exact enough: on a tie both
+    parabolas give the same integer). Hand-written because scipy's feature transform (the
+    previous implementation, same values) costs ~0.8 ms on a 160 x 160 window and dominated
+    the local costmap update.
+    """
+    h, w = mask.shape
+    big = _BIG
+    g = column_distances(mask)  # 1-D distances along the columns
     out = np.empty((h, w), dtype=np.int32)
     v = np.empty(w, dtype=np.int64)
     # z[k] = zn[k] / zd[k] (zd > 0): where parabola k of the envelope starts (exact rationals)
@@ -1210,6 +1221,29 @@ def path_distances_along(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
 
 
 @numba.njit(cache=True, nogil=True)
+def _may_be_nearest(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray
+                    ) -> BoolArray:  # pragma: no cover - compiled
+    """Which path cells (px, py) may be the 4-connected nearest of some query cell (qx, qy)
+    (at least one query): a cell farther from the queries' bounding box than some cell is from
+    all its corners is strictly farther than that one from every query, so never nearest."""
+    x0 = qx.min()
+    x1 = qx.max()
+    y0 = qy.min()
+    y1 = qy.max()
+    npath = px.size
+    far_min = np.int64(2**62)
+    for j in range(npath):
+        f = max(abs(px[j] - x0), abs(px[j] - x1)) + max(abs(py[j] - y0), abs(py[j] - y1))
+        if f < far_min:
+            far_min = f
+    keep = np.empty(npath, dtype=np.bool_)
+    for j in range(npath):
+        near = max(max(x0 - px[j], px[j] - x1), 0) + max(max(y0 - py[j], py[j] - y1), 0)
+        keep[j] = near <= far_min
+    return keep
+
+
+@numba.njit(cache=True, nogil=True)
 def path_distances_packed(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
                           remaining: F64Array) -> tuple[F64Array, F64Array]:  # pragma: no cover
     """:func:`path_distances` (the same values), brute force over every path cell with one
@@ -1229,26 +1263,15 @@ def path_distances_packed(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray
     hi_y = max(qy.max(), py.max())
     if (hi_x - lo_x) + (hi_y - lo_y) >= 32767:
         return path_distances(qx, qy, px, py, remaining)
-    # Path cells that cannot be nearest to any query are left out (as path_distances does:
-    # farther from the queries' bounding box than some cell is from all its corners, so
-    # strictly farther than the nearest). Coordinates relative to the lower corner: 0 ..
-    # 32766, so no int32 term overflows.
-    qx0 = qx.min()
-    qx1 = qx.max()
-    qy0 = qy.min()
-    qy1 = qy.max()
-    far_min = np.int64(2**62)
-    for j in range(npath):
-        f = max(abs(px[j] - qx0), abs(px[j] - qx1)) + max(abs(py[j] - qy0), abs(py[j] - qy1))
-        if f < far_min:
-            far_min = f
+    # Path cells that cannot be nearest to any query are left out (as path_distances does).
+    # Coordinates relative to the lower corner: 0 .. 32766, so no int32 term overflows.
+    keep = _may_be_nearest(qx, qy, px, py)
     kx = np.empty(npath, dtype=np.int32)
     ky = np.empty(npath, dtype=np.int32)
     kj = np.empty(npath, dtype=np.int32)
     nk = 0
     for j in range(npath):
-        near = max(max(qx0 - px[j], px[j] - qx1), 0) + max(max(qy0 - py[j], py[j] - qy1), 0)
-        if near <= far_min:
+        if keep[j]:
             kx[nk] = np.int32(px[j] - lo_x)
             ky[nk] = np.int32(py[j] - lo_y)
             kj[nk] = np.int32(65535 - j)
@@ -1279,20 +1302,8 @@ def path_distances(qx: IntArray, qy: IntArray, px: IntArray, py: IntArray,
     path cells that cannot be nearest, as loops."""
     nq = qx.size
     npath = px.size
-    keep = np.ones(npath, dtype=np.bool_)
-    if nq > 0 and npath > 16:
-        x0 = qx.min()
-        x1 = qx.max()
-        y0 = qy.min()
-        y1 = qy.max()
-        far_min = np.int64(2**62)
-        for j in range(npath):
-            f = max(abs(px[j] - x0), abs(px[j] - x1)) + max(abs(py[j] - y0), abs(py[j] - y1))
-            if f < far_min:
-                far_min = f
-        for j in range(npath):
-            near = max(max(x0 - px[j], px[j] - x1), 0) + max(max(y0 - py[j], py[j] - y1), 0)
-            keep[j] = near <= far_min
+    keep = (_may_be_nearest(qx, qy, px, py) if nq > 0 and npath > 16
+            else np.ones(npath, dtype=np.bool_))
     pd = np.empty(nq, dtype=np.float64)
     gd = np.empty(nq, dtype=np.float64)
     for i in range(nq):

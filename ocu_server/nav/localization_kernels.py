@@ -55,6 +55,19 @@ def _pairwise_row(v: F64Array) -> float:  # pragma: no cover - compiled
     return float(res)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pz_cubed(ex: float, ey: float, pz: F64Array, origin_x: float, origin_y: float,
+              inv: float, pad_w: int, pad_h: int) -> float:  # pragma: no cover - compiled
+    """``pz^3`` at the beam end point (ex, ey) (m, map frame) in the padded likelihood grid
+    (flat, ``pad_w`` wide, one cell of padding; indices clipped to the border)."""
+    fx = np.floor((ex - origin_x) * inv) + 1.0
+    fy = np.floor((ey - origin_y) * inv) + 1.0
+    fx = min(max(fx, 0.0), pad_w - 1.0)
+    fy = min(max(fy, 0.0), pad_h - 1.0)
+    v = float(pz[int(fy) * pad_w + int(fx)])
+    return v * v * v
+
+
 @numba.njit(cache=True, nogil=True)
 def likelihood(ox: F64Array, oy: F64Array, r: F64Array, cos_a: F64Array, sin_a: F64Array,
                pz: F64Array, origin_x: float, origin_y: float, inv: float, pad_w: int,
@@ -68,14 +81,8 @@ def likelihood(ox: F64Array, oy: F64Array, r: F64Array, cos_a: F64Array, sin_a: 
         raise ValueError("at most 128 beams")
     for p in range(n):
         for b in range(nb):
-            ex = ox[p] + r[b] * cos_a[p, b]
-            ey = oy[p] + r[b] * sin_a[p, b]
-            fx = np.floor((ex - origin_x) * inv) + 1.0
-            fy = np.floor((ey - origin_y) * inv) + 1.0
-            fx = min(max(fx, 0.0), pad_w - 1.0)
-            fy = min(max(fy, 0.0), pad_h - 1.0)
-            v = pz[int(fy) * pad_w + int(fx)]
-            terms[b] = v * v * v
+            terms[b] = _pz_cubed(ox[p] + r[b] * cos_a[p, b], oy[p] + r[b] * sin_a[p, b], pz,
+                                 origin_x, origin_y, inv, pad_w, pad_h)
         out[p] = 1.0 + _pairwise_row(terms)
     return out
 
@@ -103,14 +110,8 @@ def likelihood_trig(p: F64Array, r: F64Array, ang: F64Array, mount_x: float, mou
             a = th + ang[b]
             ca = math.cos(a)
             sa = math.sin(a)
-            ex = ox + r[b] * ca
-            ey = oy + r[b] * sa
-            fx = np.floor((ex - origin_x) * inv) + 1.0
-            fy = np.floor((ey - origin_y) * inv) + 1.0
-            fx = min(max(fx, 0.0), pad_w - 1.0)
-            fy = min(max(fy, 0.0), pad_h - 1.0)
-            v = pz[int(fy) * pad_w + int(fx)]
-            terms[b] = v * v * v
+            terms[b] = _pz_cubed(ox + r[b] * ca, oy + r[b] * sa, pz, origin_x, origin_y, inv,
+                                 pad_w, pad_h)
         out[i] = 1.0 + _pairwise_row(terms)
     return out
 

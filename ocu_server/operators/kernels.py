@@ -74,6 +74,19 @@ def min_clearance(dist: F32Array, ox: float, oy: float, res: float, path: F64Arr
     return out
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clear_cell(x: float, y: float, clearance: F64Array, ox: float, oy: float, res: float,
+                margin: float) -> int:  # pragma: no cover - compiled
+    """The flat code ``iy * width + ix`` of the map cell holding (x, y) (m) if it is on the
+    map and its ``clearance`` exceeds ``margin``, else -1."""
+    h, w = clearance.shape
+    ix = math.floor((x - ox) / res)
+    iy = math.floor((y - oy) / res)
+    if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
+        return int(iy * w + ix)
+    return -1
+
+
 @numba.njit(cache=True, nogil=True)
 def unmapped_points(r: F64Array, cos_a: F64Array, sin_a: F64Array, lx: float, ly: float,
                     r_limit: float, clearance: F64Array, ox: float, oy: float, res: float,
@@ -81,7 +94,6 @@ def unmapped_points(r: F64Array, cos_a: F64Array, sin_a: F64Array, lx: float, ly
     """World points ``(lx + r cos a, ly + r sin a)`` of the beams with ``r < r_limit`` that
     fall on a map cell whose ``clearance`` exceeds ``margin`` (``PrivateMap.unmapped``), in
     beam order: what ``HumanOperator._unmapped_points`` keeps."""
-    h, w = clearance.shape
     n = r.shape[0]
     xs = np.empty(n)
     ys = np.empty(n)
@@ -91,9 +103,7 @@ def unmapped_points(r: F64Array, cos_a: F64Array, sin_a: F64Array, lx: float, ly
             continue
         x = lx + r[k] * cos_a[k]
         y = ly + r[k] * sin_a[k]
-        ix = math.floor((x - ox) / res)
-        iy = math.floor((y - oy) / res)
-        if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
+        if _clear_cell(x, y, clearance, ox, oy, res, margin) >= 0:
             xs[m] = x
             ys[m] = y
             m += 1
@@ -107,17 +117,15 @@ def new_obstacle_cells(r: F64Array, cos_a: F64Array, sin_a: F64Array, lx: float,
     """Flat cell codes (``iy * width + ix``, in beam order, repeats kept) of the points
     ``(lx + r cos a, ly + r sin a)`` on the map whose ``clearance`` exceeds ``margin``: the
     cells ``PrivateMap.observe`` counts as seen obstacles (before its ``np.unique``)."""
-    h, w = clearance.shape
     n = r.shape[0]
     out = np.empty(n, dtype=np.intp)
     m = 0
     for k in range(n):
         x = lx + r[k] * cos_a[k]
         y = ly + r[k] * sin_a[k]
-        ix = math.floor((x - ox) / res)
-        iy = math.floor((y - oy) / res)
-        if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
-            out[m] = iy * w + ix
+        c = _clear_cell(x, y, clearance, ox, oy, res, margin)
+        if c >= 0:
+            out[m] = c
             m += 1
     return out[:m].copy()
 
@@ -129,7 +137,6 @@ def unmapped_points_trig(r: F64Array, theta0: float, inc: float, lx: float, ly: 
     """:func:`unmapped_points` with beam ``k`` at world angle ``theta0 + inc * k`` (the
     numpy form's ``theta0 + increment * arange(n)``), its ``cos`` / ``sin`` computed here and
     only for the beams with ``r < r_limit``."""
-    h, w = clearance.shape
     n = r.shape[0]
     xs = np.empty(n)
     ys = np.empty(n)
@@ -140,9 +147,7 @@ def unmapped_points_trig(r: F64Array, theta0: float, inc: float, lx: float, ly: 
         a = theta0 + inc * float(k)
         x = lx + r[k] * math.cos(a)
         y = ly + r[k] * math.sin(a)
-        ix = math.floor((x - ox) / res)
-        iy = math.floor((y - oy) / res)
-        if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
+        if _clear_cell(x, y, clearance, ox, oy, res, margin) >= 0:
             xs[m] = x
             ys[m] = y
             m += 1
@@ -156,7 +161,6 @@ def new_obstacle_cells_trig(r: F64Array, angles: F64Array, in_view: BoolArray, r
     """:func:`new_obstacle_cells` of the beams ``in_view`` with ``r < r_limit`` (the numpy
     form's ``keep``), beam ``k`` at world angle ``theta + angles[k]``, its ``cos`` / ``sin``
     computed here."""
-    h, w = clearance.shape
     n = r.shape[0]
     out = np.empty(n, dtype=np.intp)
     m = 0
@@ -166,10 +170,9 @@ def new_obstacle_cells_trig(r: F64Array, angles: F64Array, in_view: BoolArray, r
         a = theta + angles[k]
         x = lx + r[k] * math.cos(a)
         y = ly + r[k] * math.sin(a)
-        ix = math.floor((x - ox) / res)
-        iy = math.floor((y - oy) / res)
-        if 0 <= ix < w and 0 <= iy < h and clearance[iy, ix] > margin:
-            out[m] = iy * w + ix
+        c = _clear_cell(x, y, clearance, ox, oy, res, margin)
+        if c >= 0:
+            out[m] = c
             m += 1
     return out[:m].copy()
 

@@ -25,6 +25,61 @@ IntArray = npt.NDArray[np.intp]
 _TWO_PI = 2.0 * math.pi
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _beam_span(a: float, b: float, shift: int, amin: float, inc: float, n: int
+               ) -> tuple[int, int]:  # pragma: no cover - compiled
+    """The beams k0 .. k1 (inclusive) whose angles ``amin + k inc`` lie in [a, b] shifted by
+    0, +2 pi or -2 pi (``shift`` 0, 1, 2), clipped to 0 .. n - 1."""
+    if shift == 1:
+        a, b = a + _TWO_PI, b + _TWO_PI
+    elif shift == 2:
+        a, b = a - _TWO_PI, b - _TWO_PI
+    k0 = int(max(math.ceil((a - amin) / inc), 0.0))
+    k1 = int(min(math.floor((b - amin) / inc), n - 1))
+    return k0, k1
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _interval(a0: float, a1: float, eps: float) -> tuple[float, float]:  # pragma: no cover
+    """A face's beam-angle interval (lo, hi) from its end-point angles (laser frame, rad):
+    ``a0`` wrapped to [-pi, pi), the signed span wrapped likewise, widened by ``eps``
+    (Python / numpy float ``%``)."""
+    pi = math.pi
+    b0 = (a0 + pi) % _TWO_PI - pi
+    span = (a1 - b0 + pi) % _TWO_PI - pi
+    return b0 + min(span, 0.0) - eps, b0 + max(span, 0.0) + eps
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _faces_towards(lx: float, ly: float, range_max: float, vertical: BoolArray,
+                   coord: F64Array, normal: F64Array
+                   ) -> tuple[F64Array, IntArray]:  # pragma: no cover - compiled
+    """(gap per face = its line's coordinate minus the laser's, indices of the faces turned
+    towards the laser at (lx, ly) and nearer than ``range_max`` across their line)."""
+    nf = coord.shape[0]
+    gap = np.empty(nf)
+    sel = np.empty(nf, dtype=np.intp)
+    ns = 0
+    for f in range(nf):
+        g = coord[f] - (lx if vertical[f] else ly)
+        gap[f] = g
+        if g * normal[f] < 0.0 and abs(g) < range_max:
+            sel[ns] = f
+            ns += 1
+    return gap, sel[:ns]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _clip(out: F64Array, range_min: float, range_max: float) -> None:  # pragma: no cover
+    """Clip the ranges to [range_min, range_max] in place (NaN stays NaN)."""
+    for k in range(out.shape[0]):
+        v = out[k]
+        if v < range_min:
+            out[k] = range_min
+        elif v > range_max:
+            out[k] = range_max
+
+
 @numba.njit(cache=True, nogil=True)
 def zbuffer(out: F64Array, sel: IntArray, lo: F64Array, hi: F64Array, vertical: BoolArray,
             gap: F64Array, cos_b: F64Array, sin_b: F64Array, amin: float, inc: float
@@ -36,14 +91,7 @@ def zbuffer(out: F64Array, sel: IntArray, lo: F64Array, hi: F64Array, vertical: 
     n = out.shape[0]
     for shift in range(3):
         for q in range(sel.shape[0]):
-            if shift == 0:
-                a, b = lo[q], hi[q]
-            elif shift == 1:
-                a, b = lo[q] + _TWO_PI, hi[q] + _TWO_PI
-            else:
-                a, b = lo[q] - _TWO_PI, hi[q] - _TWO_PI
-            k0 = int(max(math.ceil((a - amin) / inc), 0.0))
-            k1 = int(min(math.floor((b - amin) / inc), n - 1))
+            k0, k1 = _beam_span(lo[q], hi[q], shift, amin, inc, n)
             f = sel[q]
             g = gap[f]
             vert = vertical[f]
@@ -61,17 +109,8 @@ def cull(lx: float, ly: float, range_max: float, vertical: BoolArray, coord: F64
     """Faces turned towards the laser at (lx, ly) and nearer than ``range_max`` across their
     line: (gap per face = its line's coordinate minus the laser's, indices of the kept faces,
     and their end points relative to the laser: a_y, a_x, b_y, b_x)."""
-    nf = coord.shape[0]
-    gap = np.empty(nf)
-    sel = np.empty(nf, dtype=np.intp)
-    ns = 0
-    for f in range(nf):
-        g = coord[f] - (lx if vertical[f] else ly)
-        gap[f] = g
-        if g * normal[f] < 0.0 and abs(g) < range_max:
-            sel[ns] = f
-            ns += 1
-    sel = sel[:ns]
+    gap, sel = _faces_towards(lx, ly, range_max, vertical, coord, normal)
+    ns = sel.shape[0]
     day, dax, dby, dbx = np.empty(ns), np.empty(ns), np.empty(ns), np.empty(ns)
     for q in range(ns):
         f = sel[q]
@@ -94,19 +133,10 @@ def intervals_zbuffer(out: F64Array, sel: IntArray, a0: F64Array, a1: F64Array, 
     ns = sel.shape[0]
     lo = np.empty(ns)
     hi = np.empty(ns)
-    pi = math.pi
     for q in range(ns):
-        b0 = (a0[q] + pi) % _TWO_PI - pi
-        span = (a1[q] - b0 + pi) % _TWO_PI - pi
-        lo[q] = b0 + min(span, 0.0) - eps
-        hi[q] = b0 + max(span, 0.0) + eps
+        lo[q], hi[q] = _interval(a0[q], a1[q], eps)
     zbuffer(out, sel, lo, hi, vertical, gap, cos_b, sin_b, amin, inc)
-    for k in range(out.shape[0]):
-        v = out[k]
-        if v < range_min:
-            out[k] = range_min
-        elif v > range_max:
-            out[k] = range_max
+    _clip(out, range_min, range_max)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -129,40 +159,20 @@ def scan(lx: float, ly: float, th: float, occ: npt.NDArray[np.int8], origin_x: f
         return out
     out = np.empty(n)
     out[:] = np.inf
-    nf = coord.shape[0]
-    gap = np.empty(nf)
-    sel = np.empty(nf, dtype=np.intp)
-    ns = 0
-    for f in range(nf):
-        g = coord[f] - (lx if vertical[f] else ly)
-        gap[f] = g
-        if g * normal[f] < 0.0 and abs(g) < range_max:
-            sel[ns] = f
-            ns += 1
+    gap, sel = _faces_towards(lx, ly, range_max, vertical, coord, normal)
+    ns = sel.shape[0]
     lo = np.empty(ns)
     hi = np.empty(ns)
-    pi = math.pi
     for q in range(ns):
         f = sel[q]
-        a0 = math.atan2(ay[f] - ly, ax[f] - lx) - th
-        a1 = math.atan2(by[f] - ly, bx[f] - lx) - th
-        b0 = (a0 + pi) % _TWO_PI - pi
-        span = (a1 - b0 + pi) % _TWO_PI - pi
-        lo[q] = b0 + min(span, 0.0) - eps
-        hi[q] = b0 + max(span, 0.0) + eps
+        lo[q], hi[q] = _interval(math.atan2(ay[f] - ly, ax[f] - lx) - th,
+                                 math.atan2(by[f] - ly, bx[f] - lx) - th, eps)
     cos_b = np.empty(n)
     sin_b = np.empty(n)
     done = np.zeros(n, dtype=np.bool_)
     for shift in range(3):
         for q in range(ns):
-            if shift == 0:
-                a, b = lo[q], hi[q]
-            elif shift == 1:
-                a, b = lo[q] + _TWO_PI, hi[q] + _TWO_PI
-            else:
-                a, b = lo[q] - _TWO_PI, hi[q] - _TWO_PI
-            k0 = int(max(math.ceil((a - amin) / inc), 0.0))
-            k1 = int(min(math.floor((b - amin) / inc), n - 1))
+            k0, k1 = _beam_span(lo[q], hi[q], shift, amin, inc, n)
             f = sel[q]
             g = gap[f]
             vert = vertical[f]
@@ -176,12 +186,7 @@ def scan(lx: float, ly: float, th: float, occ: npt.NDArray[np.int8], origin_x: f
                 o = out[k]
                 if o == o and (d != d or d < o):
                     out[k] = d
-    for k in range(n):
-        v = out[k]
-        if v < range_min:
-            out[k] = range_min
-        elif v > range_max:
-            out[k] = range_max
+    _clip(out, range_min, range_max)
     return out
 
 
